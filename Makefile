@@ -1,0 +1,32 @@
+# `make demo` and `make test` each set up .venv on a fresh machine, then run.
+PY     ?= python3
+VENV   := .venv
+VPY    := $(VENV)/bin/python
+STAMP  := $(VENV)/.installed
+export MUJOCO_GL ?= egl
+
+.PHONY: setup demo test bench oracle-table clean
+
+$(STAMP): pyproject.toml
+	test -x $(VPY) || $(PY) -m venv $(VENV)
+	$(VPY) -m pip install -q --upgrade pip
+	$(VPY) -m pip install -q torch==2.13.0
+	$(VPY) -m pip install -q -e '.[test]'
+	touch $(STAMP)
+
+setup: $(STAMP)
+
+# A headless oracle evaluation batch: videos, results.json, a results table and a bar chart.
+demo: $(STAMP)
+	$(VPY) -m sandbox eval --task lt-block4-b2b,lt-block8-b2bR,lt-block4-b2R --agent oracle \
+	  --episodes 4 --seed 0 --workers 2 --out runs/demo
+	@cat runs/demo/results.md
+
+test: $(STAMP)
+	$(VPY) -m pytest -q
+
+bench: $(STAMP)
+	$(VPY) bench/env_speed.py
+
+clean:
+	rm -rf runs .pytest_cache

@@ -1,0 +1,1 @@
+"""Agents: learned models, baselines, training and planners. They speak end-effector targets."""

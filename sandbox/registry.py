@@ -1,0 +1,99 @@
+"""Named tasks and agents, found through Python entry points.
+
+Task packages declare ``[project.entry-points."sandbox.tasks"]`` pointing at a function that
+returns ``TaskSpec``s; agent packages declare ``"sandbox.agents"`` pointing at an
+``AgentFactory``. The core never imports either by name, so third parties plug in the same way.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from importlib.metadata import entry_points
+from typing import TYPE_CHECKING, Any, Callable, Protocol
+
+import numpy as np
+
+if TYPE_CHECKING:
+    import gymnasium as gym
+
+TASK_GROUP = "sandbox.tasks"
+AGENT_GROUP = "sandbox.agents"
+
+
+class Agent(Protocol):
+    """Everything an agent does: see an observation, answer with an end-effector target."""
+
+    def reset(self, obs: dict[str, Any], info: dict[str, Any]) -> None: ...
+
+    def act(self, obs: dict[str, Any]) -> np.ndarray: ...
+
+
+AgentFactory = Callable[["gym.Env", int], Agent]
+"""``factory(env, seed) -> Agent``; the env is already built (its action space is known)."""
+
+
+@dataclass(frozen=True)
+class TaskSpec:
+    """A named, ready-to-run task: how to build its env and its scripted oracle."""
+
+    name: str
+    make_env: Callable[..., "gym.Env"]
+    make_oracle: AgentFactory | None = None
+    description: str = ""
+    tags: tuple[str, ...] = field(default_factory=tuple)
+
+
+class UnknownNameError(KeyError):
+    def __str__(self) -> str:  # KeyError quotes its message; show it plainly.
+        return str(self.args[0])
+
+
+_tasks: dict[str, TaskSpec] | None = None
+_agents: dict[str, AgentFactory] | None = None
+
+
+def tasks() -> dict[str, TaskSpec]:
+    """All registered tasks by name (loaded once from entry points)."""
+    global _tasks
+    if _tasks is None:
+        found: dict[str, TaskSpec] = {}
+        for ep in entry_points(group=TASK_GROUP):
+            for spec in ep.load()():
+                if spec.name in found:
+                    raise ValueError(f"task {spec.name!r} registered twice (by {ep.value})")
+                found[spec.name] = spec
+        _tasks = found
+    return _tasks
+
+
+def agents() -> dict[str, AgentFactory]:
+    """All registered agent factories by name; ``oracle`` asks the task for its own."""
+    global _agents
+    if _agents is None:
+        _agents = {ep.name: ep.load() for ep in entry_points(group=AGENT_GROUP)}
+    return _agents
+
+
+def get_task(name: str) -> TaskSpec:
+    table = tasks()
+    if name not in table:
+        raise UnknownNameError(
+            f"unknown task {name!r}; valid tasks: {', '.join(sorted(table))}"
+        )
+    return table[name]
+
+
+def agent_names() -> list[str]:
+    return sorted({"oracle", *agents()})
+
+
+def make_agent(name: str, task: TaskSpec, env: "gym.Env", seed: int) -> Agent:
+    """Build agent ``name`` for ``task`` on ``env``; errors list the valid names."""
+    if name == "oracle":
+        if task.make_oracle is None:
+            raise UnknownNameError(f"task {task.name!r} has no scripted oracle")
+        return task.make_oracle(env, seed)
+    table = agents()
+    if name not in table:
+        raise UnknownNameError(f"unknown agent {name!r}; valid agents: {', '.join(agent_names())}")
+    return table[name](env, seed)
