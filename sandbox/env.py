@@ -1,0 +1,120 @@
+"""The Gymnasium environment that runs any ``sandbox.task.Task``.
+
+``reset(seed=s)`` rebuilds the episode from a fresh ``MjData`` and a generator seeded with
+``s`` only, so the same seed gives the same scene whatever ran before (in any process).
+Without a seed, episodes continue one rng stream seeded at the first reset.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+
+from sandbox.render import Renderer
+from sandbox.task import Task
+
+INSTRUCTION_MAX_CHARS = 512
+
+
+class TabletopEnv(gym.Env):
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
+
+    def __init__(self, task: Task, render_mode: str | None = None,
+                 image_size: tuple[int, int] | None = (180, 320),
+                 render_size: tuple[int, int] | None = None,
+                 camera: str | None = None, max_episode_steps: int = 200) -> None:
+        """
+        Args:
+          task: what to build, reset and judge.
+          render_mode: ``"rgb_array"`` for ``render()`` frames, or None.
+          image_size: (height, width) of ``obs["rgb"]``; None leaves the image out (faster).
+          render_size: (height, width) of ``render()`` frames; defaults to ``image_size``.
+          camera: camera name for both; defaults to the task's observation camera.
+          max_episode_steps: truncation limit.
+        """
+        if render_mode not in (None, *self.metadata["render_modes"]):
+            raise ValueError(
+                f"render_mode {render_mode!r} is not supported; valid: None, 'rgb_array'"
+            )
+        if max_episode_steps <= 0:
+            raise ValueError(f"max_episode_steps must be positive, got {max_episode_steps}")
+        self.task = task
+        self.render_mode = render_mode
+        self.image_size = None if image_size is None else (int(image_size[0]), int(image_size[1]))
+        self.render_size = tuple(render_size) if render_size else (self.image_size or (180, 320))
+        sizes = [s for s in (self.image_size, self.render_size) if s is not None]
+        buffer = (max(640, *(s[0] for s in sizes)), max(640, *(s[1] for s in sizes)))
+        self.spec_mj = task.build(buffer)
+        self.model = self.spec_mj.compile()
+        self.data = mujoco.MjData(self.model)
+        self.controller = task.bind(self.model)
+        self.camera = camera or task.camera
+        self.max_episode_steps = int(max_episode_steps)
+        self.metadata = {**self.metadata, "render_fps": int(task.control_hz)}
+        self.action_space = self.controller.action_space
+        spaces = dict(task.observation_spaces())
+        spaces["instruction"] = gym.spaces.Text(max_length=INSTRUCTION_MAX_CHARS)
+        if self.image_size is not None:
+            spaces["rgb"] = gym.spaces.Box(0, 255, (*self.image_size, 3), dtype=np.uint8)
+        self.observation_space = gym.spaces.Dict(spaces)
+        self._renderers: dict[tuple[int, int], Renderer] = {}
+        self._rng: np.random.Generator | None = None
+        self.elapsed_steps = 0
+
+    # -- rendering -------------------------------------------------------------------------
+    def renderer(self, size: tuple[int, int]) -> Renderer:
+        if size not in self._renderers:
+            self._renderers[size] = Renderer(self.model, *size)
+        return self._renderers[size]
+
+    def render(self) -> np.ndarray | None:
+        if self.render_mode != "rgb_array":
+            return None
+        return self.renderer(self.render_size).rgb(self.data, self.camera)
+
+    def segmentation(self, size: tuple[int, int] | None = None,
+                     camera: str | None = None) -> tuple[np.ndarray, list[str]]:
+        """Per-object label image (0 = background, i+1 = ``names[i]``) and the names."""
+        objects = self.task.objects(self.model)
+        labels = self.renderer(size or self.render_size).object_masks(
+            self.data, camera or self.camera, objects
+        )
+        return labels, list(objects)
+
+    # -- episode ---------------------------------------------------------------------------
+    def _observation(self) -> dict[str, Any]:
+        obs = self.task.observation(self.model, self.data)
+        obs["instruction"] = self.task.instruction
+        if self.image_size is not None:
+            obs["rgb"] = self.renderer(self.image_size).rgb(self.data, self.camera)
+        return obs
+
+    def _info(self, success: bool) -> dict[str, Any]:
+        return {"success": success, "is_success": success, "steps": self.elapsed_steps,
+                **self.task.info()}
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        if seed is not None or self._rng is None:
+            self._rng = np.random.default_rng(seed)
+        mujoco.mj_resetData(self.model, self.data)
+        self.task.reset(self.model, self.data, self._rng)
+        self.elapsed_steps = 0
+        return self._observation(), self._info(self.task.success(self.model, self.data))
+
+    def step(self, action):
+        if self._rng is None:
+            raise RuntimeError("call reset() before step()")
+        self.controller.step(self.model, self.data, action)
+        self.elapsed_steps += 1
+        success = self.task.success(self.model, self.data)
+        truncated = (not success) and self.elapsed_steps >= self.max_episode_steps
+        return self._observation(), float(success), success, truncated, self._info(success)
+
+    def close(self) -> None:
+        for r in self._renderers.values():
+            r.close()
+        self._renderers.clear()

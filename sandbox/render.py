@@ -1,0 +1,78 @@
+"""Headless rendering of observation cameras and ground-truth segmentation.
+
+``sandbox`` picks the OpenGL backend (EGL, else OSMesa) at import; this module then wraps one
+``mujoco.Renderer`` per (height, width). Observation frames are rendered with shadows and
+reflections off (and the scene compiled with ``offsamples=0``): on llvmpipe that is ~20x faster
+than MuJoCo's defaults. Keep one Renderer stack per process.
+"""
+
+from __future__ import annotations
+
+import sandbox  # noqa: F401  (chooses MUJOCO_GL before mujoco loads)
+
+import mujoco
+import numpy as np
+
+_OBS_FLAGS_OFF = (mujoco.mjtRndFlag.mjRND_SHADOW, mujoco.mjtRndFlag.mjRND_REFLECTION,
+                  mujoco.mjtRndFlag.mjRND_SKYBOX)
+
+
+class Renderer:
+    """RGB and segmentation images of named cameras at one output size."""
+
+    def __init__(self, model: mujoco.MjModel, height: int, width: int) -> None:
+        if height <= 0 or width <= 0:
+            raise ValueError(f"image size must be positive, got {height}x{width}")
+        if height > model.vis.global_.offheight or width > model.vis.global_.offwidth:
+            raise ValueError(
+                f"image {height}x{width} exceeds the model's offscreen buffer "
+                f"{model.vis.global_.offheight}x{model.vis.global_.offwidth}"
+            )
+        self.model = model
+        self.height, self.width = height, width
+        self._renderer = mujoco.Renderer(model, height=height, width=width)
+        self._option = mujoco.MjvOption()
+        mujoco.mjv_defaultOption(self._option)
+        self._option.sitegroup[:] = 0  # sites are markers for code, not for cameras
+
+    def _update(self, data: mujoco.MjData, camera: str | int) -> None:
+        if isinstance(camera, str) and mujoco.mj_name2id(
+            self.model, mujoco.mjtObj.mjOBJ_CAMERA, camera
+        ) < 0:
+            names = [self.model.camera(i).name for i in range(self.model.ncam)]
+            raise ValueError(f"unknown camera {camera!r}; valid cameras: {', '.join(names)}")
+        self._renderer.update_scene(data, camera=camera, scene_option=self._option)
+        for flag in _OBS_FLAGS_OFF:
+            self._renderer.scene.flags[flag] = False
+
+    def rgb(self, data: mujoco.MjData, camera: str | int) -> np.ndarray:
+        """(H, W, 3) uint8, row 0 at the top of the image."""
+        self._update(data, camera)
+        return self._renderer.render()
+
+    def geom_ids(self, data: mujoco.MjData, camera: str | int) -> np.ndarray:
+        """(H, W) int32 geom id under each pixel, -1 where no geom is seen."""
+        self._renderer.enable_segmentation_rendering()
+        try:
+            self._update(data, camera)
+            seg = self._renderer.render()
+        finally:
+            self._renderer.disable_segmentation_rendering()
+        ids = seg[..., 0].astype(np.int32)
+        ids[seg[..., 1] != int(mujoco.mjtObj.mjOBJ_GEOM)] = -1
+        return ids
+
+    def object_masks(self, data: mujoco.MjData, camera: str | int,
+                     objects: dict[str, np.ndarray]) -> np.ndarray:
+        """(H, W) int32 labels: 0 background, i+1 where object i's geoms are seen.
+
+        ``objects`` maps an object name to its geom ids, in label order.
+        """
+        ids = self.geom_ids(data, camera)
+        lut = np.zeros(self.model.ngeom + 1, dtype=np.int32)
+        for label, geoms in enumerate(objects.values(), start=1):
+            lut[np.asarray(geoms, dtype=int) + 1] = label
+        return lut[ids + 1]
+
+    def close(self) -> None:
+        self._renderer.close()

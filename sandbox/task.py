@@ -1,0 +1,65 @@
+"""The task protocol the environment runs: build a scene, reset it from an rng, judge success.
+
+A task owns its scene contents (objects, cameras, robot) and its rules; the environment owns
+the loop (seeding, stepping, rendering, termination). Tasks never touch joints: they bind a
+controller from ``sandbox.control`` that turns the agent's end-effector targets into commands.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from typing import Any, Protocol
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+
+
+class Controller(Protocol):
+    """Turns one agent action (an end-effector target) into joint commands and physics."""
+
+    action_space: gym.spaces.Box
+
+    def step(self, model: mujoco.MjModel, data: mujoco.MjData, action: Any) -> None: ...
+
+
+class Task(ABC):
+    """One task family on one scene."""
+
+    name: str = "task"
+    control_hz: float = 10.0
+    camera: str = ""  # the observation camera
+
+    @abstractmethod
+    def build(self, max_render_size: tuple[int, int]) -> mujoco.MjSpec:
+        """The scene spec (robot, objects, cameras); called once per environment."""
+
+    @abstractmethod
+    def bind(self, model: mujoco.MjModel) -> Controller:
+        """Resolve names to ids in the compiled model and return the controller."""
+
+    @abstractmethod
+    def reset(self, model: mujoco.MjModel, data: mujoco.MjData, rng: np.random.Generator) -> None:
+        """Sample a scene and an instruction from ``rng`` and place everything (data is fresh)."""
+
+    @abstractmethod
+    def success(self, model: mujoco.MjModel, data: mujoco.MjData) -> bool: ...
+
+    @property
+    @abstractmethod
+    def instruction(self) -> str: ...
+
+    @abstractmethod
+    def observation(self, model: mujoco.MjModel, data: mujoco.MjData) -> dict[str, Any]:
+        """Non-image observation keys (the env adds ``rgb`` and ``instruction``)."""
+
+    @abstractmethod
+    def observation_spaces(self) -> dict[str, gym.Space]: ...
+
+    @abstractmethod
+    def objects(self, model: mujoco.MjModel) -> dict[str, np.ndarray]:
+        """Geom ids of each task object currently in the scene, for segmentation masks."""
+
+    def info(self) -> dict[str, Any]:
+        """JSON-serialisable facts about the current episode (targets, chosen blocks)."""
+        return {}

@@ -1,0 +1,51 @@
+"""LanguageTable pushing tasks (Block-4, Block-8, N_CHOOSE_K; six reward families).
+
+Named tasks are ``lt-{block4|block8|nchoosek}-{family}`` plus ``lt-nchoosek-test-{family}``
+(the held-out 10% of block combinations); the Gymnasium id is ``LanguageTable-v0``.
+Training distribution: Block-4 with b2b. Unseen templates: b2bR, b2R. Unseen scenes:
+Block-8 and the N_CHOOSE_K test combinations.
+"""
+
+from __future__ import annotations
+
+from functools import partial
+
+import gymnasium as gym
+
+from sandbox.registry import TaskSpec
+
+FAMILIES = ("b2b", "b2bR", "b2R", "b2abs", "separate", "point")
+BLOCK_SET_NAMES = ("block4", "block8", "nchoosek")
+
+if "LanguageTable-v0" not in gym.registry:
+    gym.register(id="LanguageTable-v0", entry_point="tasks.language_table.env:make_env")
+
+
+def _make_env(blocks: str, family: str, split: str, **kwargs):
+    from tasks.language_table.env import make_env
+
+    return make_env(blocks=blocks, task=family, split=split, **kwargs)
+
+
+def _make_oracle(env, seed: int):
+    from tasks.language_table.oracle import PushOracle
+
+    return PushOracle(env, seed=seed)
+
+
+def task_specs() -> list[TaskSpec]:
+    specs = []
+    for blocks in BLOCK_SET_NAMES:
+        splits = ("train", "test") if blocks == "nchoosek" else ("train",)
+        for split in splits:
+            for family in FAMILIES:
+                name = f"lt-{blocks}-{family}" if split == "train" else f"lt-{blocks}-test-{family}"
+                tags = ("language_table", blocks, family, split)
+                specs.append(TaskSpec(
+                    name=name,
+                    make_env=partial(_make_env, blocks, family, split),
+                    make_oracle=_make_oracle,
+                    description=f"LanguageTable {blocks} ({split} scenes), family {family}",
+                    tags=tags,
+                ))
+    return specs
