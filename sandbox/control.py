@@ -81,13 +81,16 @@ class IKSolver:
             self.configuration.integrate_inplace(v, step)
         return self.q
 
-    def converge(self, pos: np.ndarray, quat_wxyz: np.ndarray, tol_m: float = 1e-4,
-                 max_iters: int = 400) -> np.ndarray:
-        """Solve to convergence (used at reset to place the arm over a start point)."""
+    def converge(self, pos: np.ndarray, quat_wxyz: np.ndarray, tol_m: float = 1e-3,
+                 max_iters: int = 100) -> np.ndarray:
+        """Solve until the error is below ``tol_m`` and stops improving (used at reset)."""
+        previous = np.inf
         for _ in range(max_iters):
             self.solve(pos, quat_wxyz, 0.05)
-            if np.linalg.norm(self.effector_pose().translation() - pos) < tol_m:
+            error = float(np.linalg.norm(self.effector_pose().translation() - pos))
+            if error < tol_m and previous - error < 1e-6:
                 break
+            previous = error
         return self.q
 
 
@@ -139,7 +142,10 @@ class PlanarPushController:
 
     def __init__(self, robot: RobotDescription, model: mujoco.MjModel,
                  workspace: PlanarWorkspace, control_hz: float = 10.0,
-                 ik: IKConfig = IKConfig()) -> None:
+                 ik: IKConfig = IKConfig(), ramp_fraction: float = 0.6) -> None:
+        if not 0.0 < ramp_fraction <= 1.0:
+            raise ValueError(f"ramp_fraction must be in (0, 1], got {ramp_fraction}")
+        self.ramp_fraction = ramp_fraction
         self.workspace = workspace
         self.ik = IKSolver(robot, ik)
         self.arm = ArmBinding(robot, model)
@@ -178,9 +184,16 @@ class PlanarPushController:
     def step(self, model: mujoco.MjModel, data: mujoco.MjData, action) -> None:
         delta = self.validate(action)
         self.target_xy = self.workspace.clip(self.target_xy + delta)
+        start = data.ctrl[self.arm.actuator_ids].copy()
         q = self.ik.solve(self.target_xyz(), self._quat, self.control_dt)
-        data.ctrl[self.arm.actuator_ids] = q
-        mujoco.mj_step(model, data, self.n_substeps)
+        # Ramp the joint targets over the first part of the period, then hold: the tool moves at
+        # about the commanded speed instead of jumping (a stepped setpoint makes the stiff servos
+        # whip the pusher through blocks at several m/s), and it has settled by the period's end.
+        ramp = max(1, int(round(self.ramp_fraction * self.n_substeps)))
+        for i in range(1, ramp + 1):
+            data.ctrl[self.arm.actuator_ids] = start + (q - start) * (i / ramp)
+            mujoco.mj_step(model, data)
+        mujoco.mj_step(model, data, self.n_substeps - ramp)
 
     def effector_xyz(self, data: mujoco.MjData) -> np.ndarray:
         return self.arm.effector_xyz(data)

@@ -1,4 +1,4 @@
-"""Procedural meshes for the four LanguageTable block shapes (our own geometry, not the original OBJs).
+"""Procedural meshes for the four LanguageTable block shapes (our geometry, not the original OBJs).
 
 Each shape is a 2-D outline in the block frame (x, y in metres, counter-clockwise) extruded from
 z = 0 to z = ``BLOCK_HEIGHT_M``. The footprints (x extent x y extent at yaw 0) match the bounding
@@ -8,7 +8,7 @@ boxes of the original meshes, as listed in the LanguageTable reference:
 * moon      0.0525 x 0.0257, a crescent whose concave side (notch) faces +y; at x = 0 the notch is
             empty for y in [+0.006, +0.01285]; the two horn tips are the bounding box's +y corners;
 * pentagon  0.0444 x 0.0413, a regular pentagon (apex at +y) stretched to that box;
-* star      0.0444 x 0.0408, a 5-point star (tip at +y, inner/outer radius 0.5) stretched to that box.
+* star      0.0444 x 0.0408, a 5-point star (tip at +y, inner/outer radius 0.5) stretched to fit.
 
 The block frame's origin is the centre of the footprint bounding box, at the bottom face. This is
 the block's reference point (the original uses its mesh origin). It is not the area centroid:

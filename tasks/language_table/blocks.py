@@ -164,7 +164,7 @@ def add_blocks(spec: mujoco.MjSpec, names: Iterable[str]) -> None:
     if len(set(names)) != len(names):
         raise ValueError(f"repeated block names in {names}")
     if spec.mesh(f"{BLOCK_PREFIX}{SHAPES[0]}") is not None:
-        raise ValueError("this spec already has the LanguageTable blocks' assets; call add_blocks once")
+        raise ValueError("this spec already has the blocks' meshes; call add_blocks once per spec")
     child = mujoco.MjSpec.from_file(str(asset_path("language_table", "blocks.xml")))
     for mesh in child.meshes:  # absolute paths: the parent spec may live in another directory
         mesh.file = str(asset_path("language_table", mesh.file))

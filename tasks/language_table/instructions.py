@@ -73,7 +73,12 @@ B2R_DIRECTIONS = (
     "diagonal_down_left",
     "diagonal_down_right",
 )
-DIAGONAL_PREPOSITIONS = ("%s and %s", "%s and then %s", "diagonally %s and %s", "%s and %s diagonally")
+DIAGONAL_PREPOSITIONS = (
+    "%s and %s",
+    "%s and then %s",
+    "diagonally %s and %s",
+    "%s and %s diagonally",
+)
 SLIGHTLY_SYNONYMS = ("slightly", "a bit", "a little", "a little bit", "somewhat")
 NEAR_MODES = ("slightly_first", "prefix", "suffix")
 
@@ -399,19 +404,23 @@ def vocabulary(instructions: Sequence[str]) -> set[str]:
     return {word for inst in instructions for word in inst.split(" ")}
 
 
-# Words a runtime sample can use that the family's enumeration lacks: the short block
-# synonyms ('red block', 'star') and, for block2absolutelocation, the 'put the' verb.
-_RUNTIME_ONLY_WORDS: dict[str, frozenset[str]] = {
-    "b2b": frozenset({"block"}),
-    "point": frozenset({"block"}),
-    "b2R": frozenset({"block"}),
-    "b2abs": frozenset({"block", "put"}),
-    "b2bR": frozenset({"block"}),
-    "separate": frozenset({"block"}),
-}
+def _runtime_only_words(key: str, block_names: Sequence[str]) -> set[str]:
+    """Words a runtime sample can use that the family's enumeration may lack.
+
+    The short block synonyms bring 'block'; block2absolutelocation samples the 'put the' verb;
+    separate_blocks lists any three avoid blocks (the enumeration only lists the first three
+    of the block set), so any synonym's last word can carry the list comma.
+    """
+    words = {"block"}
+    if key == "b2abs":
+        words.add("put")
+    if key == "separate":
+        words |= {f"{name.split('_')[1]}," for name in block_names} | {"block,"}
+    return words
 
 
 def family_vocabulary(family: str, block_names: Sequence[str]) -> frozenset[str]:
-    """Every word a runtime sample of ``family`` may contain for this block set."""
+    """Every word a runtime sample of ``family`` may contain for tables drawn from this set."""
     key = _family_key(family)
-    return frozenset(vocabulary(all_instructions(block_names, key)) | _RUNTIME_ONLY_WORDS[key])
+    enumerated = vocabulary(all_instructions(block_names, key))
+    return frozenset(enumerated | _runtime_only_words(key, block_names))

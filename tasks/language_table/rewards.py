@@ -15,8 +15,12 @@ Deviations from the original, chosen on purpose:
   Its 100 futile out-of-bounds retries (the state never changes between them) are collapsed
   into one check with the same outcome.
 * The rng is passed to ``reset`` instead of the constructor.
+* block2block, block2block_relative_location and separate_blocks raise ``ValueError`` on a
+  table with fewer than 2 blocks (the original crashes or fails forever there).
 
 After ``reset`` returns False the reward holds no valid task; reset it again on a new layout.
+Moving targets (block2block, block2block_relative_location, separate_blocks, point2block) are
+recomputed in every ``success`` / ``goal`` call; ``info()`` reports the latest one.
 """
 
 from __future__ import annotations
@@ -42,7 +46,7 @@ RESET_MAX_TRIES = 100  # block2relativelocation / b2b-rel / separate: FAILURE af
 
 # Direction signs: "up" is -x (toward the robot), "left" is -y.
 _UP, _DOWN, _LEFT, _RIGHT = -1.0, 1.0, -1.0, 1.0
-_DIRECTION_SIGNS: dict[str, tuple[float, float]] = {
+DIRECTION_SIGNS: dict[str, tuple[float, float]] = {
     "up": (_UP, 0.0),
     "down": (_DOWN, 0.0),
     "left": (0.0, _LEFT),
@@ -55,7 +59,7 @@ _DIRECTION_SIGNS: dict[str, tuple[float, float]] = {
 
 # block2relativelocation: unit directions (diagonals normalised), fixed target.
 B2R_DIRECTIONS: dict[str, np.ndarray] = {
-    name: np.array(signs) / np.linalg.norm(signs) for name, signs in _DIRECTION_SIGNS.items()
+    name: np.array(signs) / np.linalg.norm(signs) for name, signs in DIRECTION_SIGNS.items()
 }
 B2R_MAGNITUDES = {"near": 0.15, "far": 0.25}
 B2R_TARGET_DISTANCE = 0.1
@@ -83,7 +87,7 @@ B2ABS_CENTER_TARGET_DISTANCE = 0.1
 # block2block_relative_location: unnormalised offsets from B's current position.
 B2BR_MAGNITUDE = 0.08
 B2BR_MAGNITUDE_DIAG = 0.04
-B2BR_DIRECTIONS: tuple[str, ...] = tuple(_DIRECTION_SIGNS)  # unsorted order, as sampled
+B2BR_DIRECTIONS: tuple[str, ...] = tuple(DIRECTION_SIGNS)  # unsorted order, as sampled
 B2BR_TARGET_DISTANCE = 0.04
 B2BR_DRAGGED_THRESHOLD = 0.05
 B2BR_LINE_POINTS = 10
@@ -147,6 +151,12 @@ class Reward(ABC):
             raise RuntimeError(f"{type(self).__name__}: call reset() successfully first")
 
 
+def _require_two(blocks: list[str], family: str) -> None:
+    # A layout resample cannot fix this, so it is an error rather than a FAILURE.
+    if len(blocks) < 2:
+        raise ValueError(f"{family} needs at least 2 blocks on the table, got {blocks}")
+
+
 def _sample_block(rng: np.random.Generator, blocks: list[str]) -> str:
     return str(rng.choice(blocks))
 
@@ -170,8 +180,7 @@ class Block2Block(Reward):
     def reset(self, state: BoardState, rng: np.random.Generator) -> bool:
         self._ready = False
         blocks = state.blocks_on_table
-        if len(blocks) < 2:
-            return False
+        _require_two(blocks, self.family)
         for _ in range(RESET_MAX_ATTEMPTS + 1):
             start, target = _sample_pair(rng, blocks)
             if _dist(state.xy(start), state.xy(target)) >= RESET_MIN_DISTANCE:
@@ -301,7 +310,7 @@ def b2br_offset(direction: str) -> np.ndarray:
     """Offset of the block2block_relative_location target from B: 0.08 cardinal, (±0.04, ±0.04)
     diagonal (not normalised)."""
     mag = B2BR_MAGNITUDE_DIAG if direction.startswith("diagonal") else B2BR_MAGNITUDE
-    return np.array(_DIRECTION_SIGNS[direction]) * np.array([mag, mag])
+    return np.array(DIRECTION_SIGNS[direction]) * np.array([mag, mag])
 
 
 class Block2BlockRelativeLocation(Reward):
@@ -326,8 +335,7 @@ class Block2BlockRelativeLocation(Reward):
     def reset(self, state: BoardState, rng: np.random.Generator) -> bool:
         self._ready = False
         blocks = state.blocks_on_table
-        if len(blocks) < 2:
-            return False
+        _require_two(blocks, self.family)
         for _ in range(RESET_MAX_TRIES + 1):
             block, target_block = _sample_pair(rng, blocks)
             direction = str(rng.choice(list(B2BR_DIRECTIONS)))
@@ -417,8 +425,7 @@ class SeparateBlocks(Reward):
 
     def reset(self, state: BoardState, rng: np.random.Generator) -> bool:
         self._ready = False
-        if not state.blocks_on_table:
-            return False
+        _require_two(state.blocks_on_table, self.family)
         block, avoid = blocks_to_separate(state)
         if not avoid:
             return False

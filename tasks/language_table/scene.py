@@ -31,7 +31,7 @@ TOP_CAMERA = CameraSpec(
     xyaxes=(0.0, 1.0, 0.0, -1.0, 0.0, 0.0),
     fovy_deg=45.0,
 )
-TIMESTEP_S = 0.002  # 50 substeps per 10 Hz control step
+TIMESTEP_S = 0.004  # 25 substeps per 10 Hz control step (the original: 24 x 1/240 s)
 
 
 def language_table_scene(robot: RobotDescription, blocks: Sequence[str],

@@ -136,7 +136,7 @@ def test_block2absolutelocation_uses_push_verbs_at_runtime():
     assert verbs == {"push", "move", "slide", "put"}
     # 'towards your base' yields the original's odd phrase.
     phrases = {
-        lang.sample_block2absolutelocation(np.random.default_rng(s), "red_moon", "top", ["red_moon"])
+        lang.sample_block2absolutelocation(np.random.default_rng(s), "red_moon", "top", BLOCK4)
         for s in range(100)
     }
     assert any(p.endswith("to the towards your base") for p in phrases)
@@ -202,6 +202,28 @@ def test_family_vocabulary_adds_only_runtime_words():
     for family in FAMILY_ORDER:
         enumerated = lang.vocabulary(lang.all_instructions(BLOCK4, family))
         extra = lang.family_vocabulary(family, BLOCK4) - enumerated
-        assert extra == ({"block", "put"} if family == "b2abs" else {"block"})
+        expected = {"block"}
+        if family == "b2abs":
+            expected.add("put")
+        if family == "separate":
+            # BLOCK_4 enumerates "red moon, blue cube, and green star" only.
+            expected |= {"block,", "star,", "pentagon,"}
+        assert extra == expected, family
     assert "bring" in lang.family_vocabulary("b2bR", BLOCK4)
     assert "rest" not in lang.family_vocabulary("separate", BLOCK8)
+
+
+def test_separate_runtime_lists_can_leave_the_enumeration():
+    # Three avoid blocks that are not the first three of the set: a real runtime string
+    # whose words "star," and "cube," the BLOCK_8 enumeration never produces.
+    table = list(BLOCK8)
+    avoid = ["yellow_star", "blue_cube", "red_pentagon"]
+    outs = {
+        lang.sample_separate_blocks(np.random.default_rng(s), "yellow_pentagon", avoid, table)
+        for s in range(40)
+    }
+    listed = [o for o in outs if "yellow star, blue cube, and red pentagon" in o]
+    assert listed
+    enumerated = lang.vocabulary(lang.all_instructions(BLOCK8, "separate"))
+    assert "star," not in enumerated and "cube," not in enumerated
+    assert {"star,", "cube,"} <= lang.family_vocabulary("separate", BLOCK8)

@@ -10,7 +10,7 @@ import pytest
 from tasks.language_table import instructions as lang
 from tasks.language_table import rewards as R
 from tasks.language_table.blocks import BLOCK_SETS
-from tasks.language_table.board import SPAWN_X, SPAWN_Y
+from tasks.language_table.board import SPAWN_X, SPAWN_Y, target_inside_bounds
 from tasks.language_table.state import BoardState
 
 BLOCK4 = BLOCK_SETS["block4"]
@@ -79,6 +79,12 @@ def test_success_before_reset_raises():
         R.Block2Block().success(board(red_moon=(0.3, 0.0), blue_cube=(0.4, 0.0)))
 
 
+@pytest.mark.parametrize("key", ["b2b", "b2bR", "separate"])
+def test_two_block_families_reject_a_single_block(key):
+    with pytest.raises(ValueError):
+        R.REWARDS[key]().reset(board(green_star=(0.3, 0.0)), np.random.default_rng(0))
+
+
 # --- block2block ----------------------------------------------------------------------------
 
 
@@ -117,22 +123,25 @@ def test_block2block_reset_needs_060_apart(gap, ok):
 
 
 def test_block2block_reset_gives_up_after_eleven_draws():
-    # Three blocks, only the (red, yellow) pair is far enough apart.
-    state = board(red_moon=(0.3, 0.0), blue_cube=(0.3, 0.03), yellow_pentagon=(0.3, 0.2))
-    outcomes = []
-    for seed in range(300):
+    # Only the (red, yellow) pair is >= 0.06 apart: 1 pair in 6 per draw.
+    state = board(
+        red_moon=(0.30, 0.0), blue_cube=(0.30, 0.05), green_star=(0.33, 0.03),
+        yellow_pentagon=(0.34, 0.08),
+    )
+    first_good = []
+    for seed in range(400):
         rng = np.random.default_rng(seed)
-        draws = []
-        for _ in range(11):
-            pair = set(map(str, rng.choice(state.blocks_on_table, 2, replace=False)))
-            draws.append(pair == {"red_moon", "yellow_pentagon"} or pair == {
-                "blue_cube", "yellow_pentagon"})
+        draws = [
+            set(map(str, rng.choice(state.blocks_on_table, 2, replace=False)))
+            == {"red_moon", "yellow_pentagon"}
+            for _ in range(12)
+        ]
+        first = draws.index(True) + 1 if any(draws) else 13
         ok = R.Block2Block().reset(state, np.random.default_rng(seed))
-        assert ok is any(draws)
-        outcomes.append(ok)
-    assert all(outcomes)  # 11 draws at 2/3 odds almost surely find a pair ...
-    lonely = board(red_moon=(0.3, 0.0), blue_cube=(0.3, 0.03), yellow_pentagon=(0.3, 0.05))
-    assert not R.Block2Block().reset(lonely, np.random.default_rng(0))  # ... none here
+        assert ok is (first <= 11), (seed, first)
+        first_good.append(first)
+    # The seeds exercise both sides of the cap, including the 11th (last allowed) draw.
+    assert 11 in first_good and max(first_good) > 11
 
 
 # --- block2relativelocation -----------------------------------------------------------------
@@ -147,10 +156,9 @@ def test_block2relativelocation_target_offsets():
         offset = reward.target_xy - state.xy(reward.block)
         mag = R.B2R_MAGNITUDES[reward.distance_mode]
         assert np.linalg.norm(offset) == pytest.approx(mag)
-        signs = R._DIRECTION_SIGNS[reward.direction]
+        signs = R.DIRECTION_SIGNS[reward.direction]
         np.testing.assert_allclose(np.sign(offset), np.sign(signs))
         seen.add((reward.direction, reward.distance_mode))
-    assert ("diagonal_up_right", "far") not in seen or True
     assert len({d for d, _ in seen}) >= 6
 
 
@@ -186,6 +194,28 @@ def test_block2relativelocation_respects_bounds():
         assert "up" not in reward.direction and "left" not in reward.direction
 
 
+def test_block2relativelocation_draw_order():
+    # The reward draws block, direction (sorted keys), magnitude (sorted keys), then the text.
+    state = board(red_moon=(0.375, 0.0), blue_cube=(0.30, -0.05))
+    blocks = state.blocks_on_table
+    checked = 0
+    for seed in range(100):
+        rng = np.random.default_rng(seed)
+        block = str(rng.choice(blocks))
+        direction = str(rng.choice(sorted(R.B2R_DIRECTIONS)))
+        mode = str(rng.choice(["far", "near"]))
+        target = state.xy(block) + R.B2R_DIRECTIONS[direction] * R.B2R_MAGNITUDES[mode]
+        if not target_inside_bounds(target):
+            continue  # the reward would retry
+        text = lang.sample_block2relativelocation(rng, block, direction, mode, blocks)
+        reward = R.Block2RelativeLocation()
+        assert reward.reset(state, np.random.default_rng(seed))
+        assert (reward.block, reward.direction, reward.distance_mode) == (block, direction, mode)
+        assert reward.instruction == text
+        checked += 1
+    assert checked > 20
+
+
 # --- block2absolutelocation -----------------------------------------------------------------
 
 
@@ -216,6 +246,18 @@ def test_block2absolutelocation_thresholds(location, miss, expected):
     direction = np.array([0.6, 0.8])
     state = moved(start, **{reward.block: target + miss * direction})
     assert reward.success(state) is expected
+
+
+def test_block2absolutelocation_draw_order():
+    state = board(red_moon=(0.3, 0.1), blue_cube=(0.45, -0.1))
+    for seed in range(30):
+        rng = np.random.default_rng(seed)
+        block = str(rng.choice(state.blocks_on_table))
+        location = str(rng.choice(sorted(R.ABSOLUTE_LOCATIONS)))
+        text = lang.sample_block2absolutelocation(rng, block, location, state.blocks_on_table)
+        reward = R.Block2AbsoluteLocation()
+        reward.reset(state, np.random.default_rng(seed))
+        assert (reward.block, reward.location, reward.instruction) == (block, location, text)
 
 
 def test_block2absolutelocation_rejects_solved_start():
@@ -259,6 +301,8 @@ def test_b2br_offsets_are_not_normalised():
         ("beyond_max_in", True),
         ("beyond_max_out", False),
         ("before_min_out", False),
+        ("side_of_fourth_point_in", True),
+        ("side_of_ninth_point_in", True),
     ],
 )
 def test_b2br_line_success(where, expected):
@@ -273,6 +317,9 @@ def test_b2br_line_success(where, expected):
         "beyond_max_in": b + 1.1 * off + 0.0399 * unit,
         "beyond_max_out": b + 1.1 * off + 0.0401 * unit,
         "before_min_out": b + 0.5 * off - 0.0401 * unit,
+        # Points are linspace(0.5, 1.1, 10): t = 0.7 and 1.0333 are the 4th and 9th.
+        "side_of_fourth_point_in": b + 0.7 * off + 0.039 * perp,
+        "side_of_ninth_point_in": b + (0.5 + 8 * 0.6 / 9) * off - 0.039 * perp,
     }[where]
     assert reward.success(moved(start, red_moon=a)) is expected
 
@@ -294,11 +341,27 @@ def test_b2br_target_moves_with_b():
     assert g.block == "red_moon" and g.kind == "push"
     np.testing.assert_allclose(g.target_xy, b_now + [-0.08, 0.0])
     np.testing.assert_allclose(reward.info()["target_xy"], b_now + [-0.08, 0.0])
-    # A sits where the old target was: no longer on the line once B moved 0.1 away.
+    # A stays at the old target while B moves 0.045 sideways (not dragged): off the line.
     old_target = start.xy("blue_cube") + [-0.08, 0.0]
     far = moved(start, blue_cube=start.xy("blue_cube") + [0.0, 0.045], red_moon=old_target)
     assert not reward.success(far)
     assert reward.success(moved(far, red_moon=far.xy("blue_cube") + [-0.08, 0.0]))
+
+
+def test_b2br_draw_order_uses_unsorted_directions():
+    assert R.B2BR_DIRECTIONS[:5] == ("up", "down", "left", "right", "diagonal_up_left")
+    # Every B + offset stays inside the bounds, so the first draw is always kept.
+    state = board(red_moon=(0.33, -0.1), blue_cube=(0.42, 0.1), green_star=(0.37, 0.0))
+    blocks = state.blocks_on_table
+    for seed in range(40):
+        rng = np.random.default_rng(seed)
+        a, b = map(str, rng.choice(blocks, 2, replace=False))
+        direction = str(rng.choice(list(R.B2BR_DIRECTIONS)))
+        text = lang.sample_block2block_relative_location(rng, a, b, direction, blocks)
+        reward = R.Block2BlockRelativeLocation()
+        assert reward.reset(state, np.random.default_rng(seed))
+        assert (reward.block, reward.target_block, reward.direction) == (a, b, direction)
+        assert reward.instruction == text
 
 
 def test_b2br_rejects_solved_start():
@@ -324,18 +387,18 @@ def test_b2br_reset_fails_when_no_target_fits():
 
 
 def test_separate_grouping_and_target_geometry():
-    # yellow has two neighbours at 0.05 and 0.06 (mean 0.055); blue/green each have one
-    # neighbour but farther on average; red is alone.
+    # yellow's neighbours are 0.05 (green) and 0.06 (blue) away, mean 0.055; blue's and
+    # green's means are larger (0.069, 0.064); red is alone.
     state = board(
         red_moon=(0.25, -0.2),
-        blue_cube=(0.35, 0.05),
-        green_star=(0.41, 0.0),
+        blue_cube=(0.35, 0.06),
+        green_star=(0.40, 0.0),
         yellow_pentagon=(0.35, 0.0),
     )
     push, avoid = R.blocks_to_separate(state)
     assert push == "yellow_pentagon"
-    assert avoid == ["blue_cube", "green_star"]  # nearest first
-    centroid = np.array([0.38, 0.025])
+    assert avoid == ["green_star", "blue_cube"]  # nearest first, not by name
+    centroid = np.array([0.375, 0.03])
     away = np.array([0.35, 0.0]) - centroid
     expected = centroid + 0.1 * away / np.linalg.norm(away)
     np.testing.assert_allclose(R.separate_target(state, push, avoid), expected, atol=1e-6)
@@ -343,10 +406,22 @@ def test_separate_grouping_and_target_geometry():
     reward = R.SeparateBlocks()
     assert reward.reset(state, np.random.default_rng(0))
     assert reward.block == "yellow_pentagon" and reward.avoid_blocks == avoid
-    assert reward.instruction.endswith("blue cube and green star") or reward.instruction.endswith(
-        "blue block and green block"
-    ) or " and " in reward.instruction
+    endings = {
+        f"{x} and {y}"
+        for x in lang.block_synonyms("green_star", state.blocks_on_table)
+        for y in lang.block_synonyms("blue_cube", state.blocks_on_table)
+    }
+    assert reward.instruction.endswith(tuple(f" the {e}" for e in endings)), reward.instruction
     np.testing.assert_allclose(reward.goal(state).target_xy, expected, atol=1e-6)
+
+
+@pytest.mark.parametrize("gap, push, avoid", [
+    (0.0799, "blue_cube", ["red_moon"]),  # green joins red: red's mean rises to 0.065
+    (0.0801, "red_moon", ["blue_cube"]),  # green is not joined: red/blue tie, first wins
+])
+def test_separate_joined_threshold(gap, push, avoid):
+    state = board(red_moon=(0.35, 0.0), blue_cube=(0.35, 0.05), green_star=(0.35, -gap))
+    assert R.blocks_to_separate(state) == (push, avoid)
 
 
 @pytest.mark.parametrize(

@@ -1,0 +1,419 @@
+"""Batch evaluation: tasks x episodes, in one process or a pool of spawned workers.
+
+Every episode is an ``EpisodeSpec`` whose seed is derived from (base seed, task, episode index)
+alone, and each episode builds its agent afresh from that seed, so results do not depend on how
+many workers ran or which episodes a worker ran before: one process and N give the same
+``per_episode`` entries. Workers are started with ``spawn`` and each builds its own envs and
+renderers; ``LP_NUM_THREADS=1`` is in their environment from the start, so Mesa's llvmpipe
+does not oversubscribe the cores.
+
+Outputs in the ``out`` folder, each written under a temporary name and renamed:
+``results.json`` (``metadata``, ``per_episode``, ``per_task``, ``aggregated``),
+``results.md`` (a per-task table), ``success.png`` (success rates with Wilson intervals) and
+``{task}_{episode}_{success|failure}.mp4`` per episode unless video is off.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import datetime as _dt
+import hashlib
+import json
+import multiprocessing as mp
+import multiprocessing.util
+import os
+import platform
+import re
+import shlex
+import time
+from dataclasses import dataclass, field
+from importlib import metadata as _metadata
+from pathlib import Path
+from typing import Any, Iterator, Sequence
+
+import numpy as np
+
+import sandbox
+from sandbox.episode import EpisodeSpec, run_episode
+from sandbox.registry import UnknownNameError, agent_names, get_task, make_agent
+from sandbox.video import CODEC, DEFAULT_FPS, PIX_FMT, write_video
+from sandbox.wilson import wilson_interval
+
+WORKER_ENV = {"LP_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
+"""Set in spawned workers' environment (unless already set): one llvmpipe / OpenMP thread."""
+
+SEED_DERIVATION = (
+    "numpy SeedSequence([base_seed, *sha256(task)[:8] as 2 little-endian uint32, episode])"
+    ".generate_state(1, uint32)[0]"
+)
+VERSIONED_PACKAGES = ("mujoco", "mink", "numpy", "gymnasium", "av", "slotdit-sandbox")
+
+
+class EvalConfigError(ValueError):
+    """The evaluation was asked for something impossible (bad counts, sizes or names)."""
+
+
+class AgentBuildError(RuntimeError):
+    """An agent could not be built for a task (e.g. its module is missing)."""
+
+
+@dataclass(frozen=True)
+class EvalConfig:
+    tasks: tuple[str, ...]
+    out: Path
+    agent: str = "oracle"
+    episodes: int = 10
+    seed: int = 0
+    workers: int = 1
+    max_steps: int = 200
+    image_size: tuple[int, int] | None = (180, 320)
+    video: bool = True
+    caption: bool = False
+    progress: bool = True
+    argv: tuple[str, ...] | None = field(default=None, compare=False)
+
+
+# -- planning -------------------------------------------------------------------------------
+def episode_seed(base_seed: int, task: str, episode: int) -> int:
+    """The seed of episode ``episode`` of ``task`` in a run with ``base_seed`` (a uint32)."""
+    if base_seed < 0 or episode < 0:
+        raise EvalConfigError(f"seeds and episode indices must be non-negative, got "
+                              f"base_seed={base_seed}, episode={episode}")
+    digest = hashlib.sha256(task.encode("utf-8")).digest()[:8]
+    words = np.frombuffer(digest, dtype="<u4").tolist()
+    seq = np.random.SeedSequence([int(base_seed), *words, int(episode)])
+    return int(seq.generate_state(1, np.uint32)[0])
+
+
+def plan_episodes(config: EvalConfig) -> list[EpisodeSpec]:
+    """Episodes 0..N-1 of every task, in task order."""
+    return [
+        EpisodeSpec(task=task, agent=config.agent, seed=episode_seed(config.seed, task, ep),
+                    max_steps=config.max_steps, episode=ep)
+        for task in config.tasks for ep in range(config.episodes)
+    ]
+
+
+def parse_tasks(text: str | Sequence[str]) -> tuple[str, ...]:
+    """Comma-separated task names (or a list), stripped, duplicates dropped, order kept."""
+    items = text.split(",") if isinstance(text, str) else list(text)
+    names = [t.strip() for t in items if t.strip()]
+    return tuple(dict.fromkeys(names))
+
+
+def check_config(config: EvalConfig) -> None:
+    """Raise ``EvalConfigError`` or ``UnknownNameError`` (listing valid names) on bad input."""
+    if not config.tasks:
+        raise EvalConfigError("no task given")
+    for name, value in (("episodes", config.episodes), ("workers", config.workers),
+                        ("max_steps", config.max_steps)):
+        if value <= 0:
+            raise EvalConfigError(f"{name} must be positive, got {value}")
+    if config.seed < 0:
+        raise EvalConfigError(f"seed must be non-negative, got {config.seed}")
+    if config.image_size is not None and (
+        len(config.image_size) != 2 or min(config.image_size) <= 0
+    ):
+        raise EvalConfigError(f"image size must be two positive ints, got {config.image_size}")
+    specs = [get_task(name) for name in config.tasks]
+    if config.agent not in agent_names():
+        raise UnknownNameError(
+            f"unknown agent {config.agent!r}; valid agents: {', '.join(agent_names())}"
+        )
+    if config.agent == "oracle":
+        missing = [s.name for s in specs if s.make_oracle is None]
+        if missing:
+            raise UnknownNameError(f"tasks without a scripted oracle: {', '.join(missing)}")
+
+
+# -- running ----------------------------------------------------------------------------------
+def video_name(task: str, episode: int, success: bool) -> str:
+    safe = re.sub(r"[^A-Za-z0-9._-]", "_", task)
+    return f"{safe}_{episode}_{'success' if success else 'failure'}.mp4"
+
+
+class EpisodeRunner:
+    """Runs specs in this process: one env per task (built on first use), a fresh agent per
+    episode, the video written here so frames never cross process boundaries."""
+
+    def __init__(self, config: EvalConfig) -> None:
+        self.config = config
+        self._envs: dict[str, Any] = {}
+
+    def env(self, task: str):
+        if task not in self._envs:
+            size = self.config.image_size
+            self._envs[task] = get_task(task).make_env(
+                render_mode="rgb_array" if self.config.video else None,
+                image_size=size, render_size=size, max_episode_steps=self.config.max_steps,
+            )
+        return self._envs[task]
+
+    def __call__(self, spec: EpisodeSpec) -> dict[str, Any]:
+        env = self.env(spec.task)
+        try:
+            agent = make_agent(spec.agent, get_task(spec.task), env, spec.agent_seed)
+        except (ImportError, AttributeError, UnknownNameError) as e:
+            raise AgentBuildError(
+                f"could not build agent {spec.agent!r} for task {spec.task!r}: "
+                f"{type(e).__name__}: {e}"
+            ) from e
+        result = run_episode(spec, env, agent, record_video=self.config.video)
+        entry = result.record()
+        entry["video"] = None
+        if self.config.video:
+            name = video_name(spec.task, spec.episode, result.success)
+            out = Path(self.config.out)
+            write_video(out / name, result.frames, fps=DEFAULT_FPS,
+                        caption=result.instruction if self.config.caption else None)
+            stale = out / video_name(spec.task, spec.episode, not result.success)
+            stale.unlink(missing_ok=True)  # from an earlier run into the same folder
+            entry["video"] = name
+        return {"entry": entry, "wall_s": result.wall_s}
+
+    def close(self) -> None:
+        for env in self._envs.values():
+            env.close()
+        self._envs.clear()
+
+
+_RUNNER: EpisodeRunner | None = None
+
+
+def _init_worker(config: EvalConfig) -> None:
+    global _RUNNER
+    _RUNNER = EpisodeRunner(config)
+    multiprocessing.util.Finalize(_RUNNER, _RUNNER.close, exitpriority=10)
+
+
+def _run_in_worker(spec: EpisodeSpec) -> dict[str, Any]:
+    assert _RUNNER is not None, "worker not initialised"
+    return _RUNNER(spec)
+
+
+@contextlib.contextmanager
+def _environ(values: dict[str, str]) -> Iterator[None]:
+    """Add ``values`` to os.environ (keeping any the user set) for the block's duration."""
+    added = {k: v for k, v in values.items() if k not in os.environ}
+    os.environ.update(added)
+    try:
+        yield
+    finally:
+        for k in added:
+            os.environ.pop(k, None)
+
+
+def _iter_results(config: EvalConfig, specs: list[EpisodeSpec]) -> Iterator[dict[str, Any]]:
+    workers = min(config.workers, len(specs))
+    if workers == 1:
+        runner = EpisodeRunner(config)
+        try:
+            for spec in specs:
+                yield runner(spec)
+        finally:
+            runner.close()
+        return
+    ctx = mp.get_context("spawn")
+    # Children inherit the environment from their first instruction, before any import; it
+    # stays set while the pool lives, in case the pool replaces a worker.
+    with _environ(WORKER_ENV):
+        pool = ctx.Pool(workers, initializer=_init_worker, initargs=(config,))
+        try:
+            yield from pool.imap_unordered(_run_in_worker, specs, chunksize=1)
+            pool.close()
+            pool.join()
+        finally:
+            pool.terminate()
+
+
+def evaluate(config: EvalConfig) -> dict[str, Any]:
+    """Run every episode of ``config``, write the outputs into ``config.out``, return the
+    results (the content of ``results.json``)."""
+    from tqdm import tqdm
+
+    check_config(config)
+    out = Path(config.out)
+    out.mkdir(parents=True, exist_ok=True)
+    specs = plan_episodes(config)
+    date = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+    start = time.perf_counter()
+    done: list[dict[str, Any]] = []
+    successes = 0
+    with tqdm(total=len(specs), unit="ep", desc=f"eval {config.agent}", dynamic_ncols=True,
+              disable=not config.progress) as bar:
+        for item in _iter_results(config, specs):
+            done.append(item)
+            successes += bool(item["entry"]["success"])
+            bar.set_postfix(success=f"{successes}/{len(done)}", refresh=False)
+            bar.update(1)
+    eval_s = time.perf_counter() - start
+
+    order = {task: i for i, task in enumerate(config.tasks)}
+    done.sort(key=lambda d: (order[d["entry"]["task"]], d["entry"]["episode"]))
+    per_episode = [d["entry"] for d in done]
+    walls = [d["wall_s"] for d in done]
+    per_task = {
+        task: aggregate([e for e in per_episode if e["task"] == task],
+                        [w for e, w in zip(per_episode, walls) if e["task"] == task])
+        for task in config.tasks
+    }
+    overall = aggregate(per_episode, walls)
+    overall["eval_s"] = eval_s
+    results = {
+        "metadata": run_metadata(config, date, eval_s),
+        "per_episode": per_episode,
+        "per_task": per_task,
+        "aggregated": overall,
+    }
+    write_json(out / "results.json", results)
+    write_text(out / "results.md", results_markdown(results))
+    write_success_plot(out / "success.png", results)
+    return results
+
+
+# -- reporting --------------------------------------------------------------------------------
+def aggregate(entries: list[dict[str, Any]], walls: list[float]) -> dict[str, Any]:
+    n = len(entries)
+    k = sum(bool(e["success"]) for e in entries)
+    low, high = wilson_interval(k, n)
+    mean = (lambda xs: float(np.mean(xs)) if n else float("nan"))
+    return {
+        "episodes": n,
+        "successes": k,
+        "success_rate": k / n if n else float("nan"),
+        "pc_success": 100.0 * k / n if n else float("nan"),
+        "wilson_95": [low, high],
+        "mean_steps": mean([e["steps"] for e in entries]),
+        "avg_sum_reward": mean([e["sum_reward"] for e in entries]),
+        "avg_max_reward": mean([e["max_reward"] for e in entries]),
+        "eval_ep_s": mean(walls),
+    }
+
+
+def _version(package: str) -> str | None:
+    try:
+        return _metadata.version(package)
+    except _metadata.PackageNotFoundError:
+        return None
+
+
+def run_metadata(config: EvalConfig, date: str, eval_s: float) -> dict[str, Any]:
+    argv = list(config.argv) if config.argv is not None else None
+    return {
+        "command": shlex.join(["sandbox", *argv]) if argv is not None else None,
+        "argv": argv,
+        "agent": config.agent,
+        "tasks": list(config.tasks),
+        "episodes_per_task": config.episodes,
+        "base_seed": config.seed,
+        "seed_derivation": SEED_DERIVATION,
+        "agent_seed_derivation": "SeedSequence([seed, 1]).generate_state(1, uint32)[0]",
+        "max_steps": config.max_steps,
+        "image_size": list(config.image_size) if config.image_size else None,
+        "video": ({"fps": DEFAULT_FPS, "codec": CODEC, "pix_fmt": PIX_FMT,
+                   "size": list(config.image_size or (180, 320)), "caption": config.caption}
+                  if config.video else None),
+        "workers": min(config.workers, len(config.tasks) * config.episodes),
+        "gl_backend": sandbox.GL_BACKEND,
+        "date": date,
+        "eval_s": eval_s,
+        "versions": {"python": platform.python_version(),
+                     **{p: _version(p) for p in VERSIONED_PACKAGES}},
+        "platform": platform.platform(),
+    }
+
+
+def _pct(x: float) -> str:
+    return f"{100.0 * x:.1f}%"
+
+
+def results_markdown(results: dict[str, Any]) -> str:
+    meta = results["metadata"]
+    size = meta["image_size"]
+    lines = [
+        f"# Evaluation: agent `{meta['agent']}`",
+        "",
+        f"- tasks: {len(meta['tasks'])}, episodes per task: {meta['episodes_per_task']}, "
+        f"base seed: {meta['base_seed']}, max steps: {meta['max_steps']}",
+        f"- image size: {'x'.join(map(str, size)) if size else 'none'}, "
+        f"GL backend: {meta['gl_backend']}, workers: {meta['workers']}",
+        f"- date: {meta['date']}, wall time: {meta['eval_s']:.1f} s, versions: "
+        + ", ".join(f"{k} {v}" for k, v in meta["versions"].items() if v),
+    ]
+    if meta["command"]:
+        lines.append(f"- command: `{meta['command']}`")
+    lines += [
+        "",
+        "| task | episodes | successes | success rate | 95% Wilson interval | mean steps |",
+        "|---|---:|---:|---:|---:|---:|",
+    ]
+    rows = list(results["per_task"].items())
+    if len(rows) > 1:
+        rows.append(("**all**", results["aggregated"]))
+    for name, agg in rows:
+        low, high = agg["wilson_95"]
+        lines.append(
+            f"| {name} | {agg['episodes']} | {agg['successes']} | {_pct(agg['success_rate'])} "
+            f"| {_pct(low)} – {_pct(high)} | {agg['mean_steps']:.1f} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def write_success_plot(path: Path, results: dict[str, Any]) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = list(results["per_task"])
+    aggs = [results["per_task"][n] for n in names]
+    rates = np.array([a["success_rate"] for a in aggs])
+    lows = np.array([a["wilson_95"][0] for a in aggs])
+    highs = np.array([a["wilson_95"][1] for a in aggs])
+    x = np.arange(len(names))
+    fig, ax = plt.subplots(figsize=(max(4.0, 1.0 + 0.9 * len(names)), 4.0), dpi=120)
+    try:
+        ax.bar(x, rates, color="tab:blue", alpha=0.8, width=0.6)
+        ax.errorbar(x, rates, yerr=np.vstack([rates - lows, highs - rates]), fmt="none",
+                    ecolor="black", capsize=4, linewidth=1)
+        for xi, a in zip(x, aggs):
+            ax.text(xi, min(a["wilson_95"][1] + 0.02, 1.04), f"{a['successes']}/{a['episodes']}",
+                    ha="center", va="bottom", fontsize=8)
+        ax.set_xticks(x, names, rotation=30 if len(names) > 2 else 0, ha="right"
+                      if len(names) > 2 else "center", fontsize=8)
+        ax.set_ylim(0.0, 1.1)
+        ax.set_ylabel("success rate (95% Wilson interval)")
+        meta = results["metadata"]
+        ax.set_title(f"agent {meta['agent']}, {meta['episodes_per_task']} episodes/task, "
+                     f"seed {meta['base_seed']}", fontsize=9)
+        ax.grid(axis="y", alpha=0.3)
+        fig.tight_layout()
+        tmp = _tmp_name(path)
+        try:
+            fig.savefig(tmp, format="png")
+            os.replace(tmp, path)
+        except BaseException:
+            tmp.unlink(missing_ok=True)
+            raise
+    finally:
+        plt.close(fig)
+    return path
+
+
+def _tmp_name(path: Path) -> Path:
+    return path.with_name(f".{path.name}.{os.getpid()}.tmp")
+
+
+def write_text(path: Path, text: str) -> Path:
+    tmp = _tmp_name(path)
+    try:
+        tmp.write_text(text, encoding="utf-8")
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    return path
+
+
+def write_json(path: Path, data: Any) -> Path:
+    return write_text(path, json.dumps(data, indent=2, allow_nan=True) + "\n")

@@ -1,0 +1,182 @@
+"""A fast closed-loop pushing oracle for every LanguageTable family.
+
+Each step it re-plans from the privileged board state, like the original's
+``ObstacleOrientedPushOracleBoard2dRRT``, but with geometric planning instead of RRT*:
+
+1. Block path: the next waypoint of the push block toward the goal, detouring around
+   the other blocks (circles); blocks the task protects (b2bR's anchor, separate's group)
+   get a wider berth.
+2. Contact point: behind the block on the far side from the waypoint, at the block's
+   support distance along the push direction plus the pusher radius.
+3. If the pusher sits on the push line behind the block it pushes (speed capped, slowing
+   near the goal); otherwise it travels to a staging point behind the block along a path
+   that goes around every block.
+For separate_blocks it picks the push direction nearest "away from the group" whose
+staging point is free. Actions are deltas on the effector target, as the env expects.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from tasks.language_table import board
+from tasks.language_table.blocks import footprint_polygon
+from tasks.language_table.path_planning import Circle, GridPlanner, next_waypoint, unit
+from tasks.language_table.rewards import SEPARATE_MAGNITUDE
+from tasks.language_table.state import BoardState
+
+PUSHER_RADIUS_M = 0.0127
+FREE_SPEED_M = 0.05      # per 10 Hz step in free space (0.5 m/s)
+PUSH_SPEED_M = 0.03      # per step while pushing (0.3 m/s), slowed near the goal
+MIN_PUSH_SPEED_M = 0.008
+STAGING_GAP_M = 0.03     # how far behind the contact point the pusher lines up
+EFFECTOR_MARGIN_M = 0.01
+BLOCK_MARGIN_M = 0.012
+PROTECT_MARGIN_M = 0.02
+# Keep block waypoints this far inside the effector workspace so the pusher can still get
+# behind the block; goals outside (b2abs corners, the top edge) are reached via their radius.
+REACH_MARGIN_M = 0.045
+B2B_STANDOFF_M = 0.03
+
+
+def clamp_reachable(xy: np.ndarray) -> np.ndarray:
+    return np.array([
+        np.clip(xy[0], board.X_MIN + REACH_MARGIN_M, board.X_MAX - REACH_MARGIN_M),
+        np.clip(xy[1], board.Y_MIN + REACH_MARGIN_M, board.Y_MAX - REACH_MARGIN_M),
+    ])
+
+
+def _rotated(poly: np.ndarray, yaw: float) -> np.ndarray:
+    c, s = np.cos(yaw), np.sin(yaw)
+    return poly @ np.array([[c, s], [-s, c]])
+
+
+def support(block: str, yaw: float, direction: np.ndarray) -> float:
+    """How far the block's footprint reaches from its origin along ``direction``."""
+    return float(np.max(_rotated(footprint_polygon(block), yaw) @ unit(direction)))
+
+
+def bounding_radius(block: str) -> float:
+    return float(np.max(np.linalg.norm(footprint_polygon(block), axis=1)))
+
+
+class PushOracle:
+    """Scripted expert: ``act(obs)`` returns the next 2-D effector-target delta."""
+
+    def __init__(self, env, seed: int = 0) -> None:
+        self.env = env.unwrapped
+        self.task = self.env.task
+        self.seed = seed
+        self._separate_dir: np.ndarray | None = None
+        self.planner = GridPlanner((board.X_MIN, board.X_MAX), (board.Y_MIN, board.Y_MAX))
+
+    def reset(self, obs: dict[str, Any], info: dict[str, Any]) -> None:
+        self._separate_dir = None
+
+    # -- helpers -----------------------------------------------------------------------------
+    def _state(self) -> BoardState:
+        return self.task.board_state(self.env.data)
+
+    def _protected(self) -> set[str]:
+        reward = self.task.reward
+        if reward.family == "block2block_relative_location":
+            return {reward.target_block}
+        if reward.family == "separate_blocks":
+            return set(reward.avoid_blocks)
+        return set()
+
+    def _effector_obstacles(self, state: BoardState, protected: set[str]) -> list[Circle]:
+        out = []
+        for b in state.blocks_on_table:
+            margin = PROTECT_MARGIN_M if b in protected else EFFECTOR_MARGIN_M
+            out.append((state.xy(b), bounding_radius(b) + PUSHER_RADIUS_M + margin))
+        return out
+
+    def _move_to(self, state: BoardState, point: np.ndarray, obstacles: list[Circle],
+                 speed: float) -> np.ndarray:
+        here = state.effector_target_xy
+        via = self.planner.next_point(here, point, obstacles)
+        step = via - here
+        n = float(np.linalg.norm(step))
+        return step if n <= speed else step / n * speed
+
+    def _push_goal(self, state: BoardState, block: str, goal_xy: np.ndarray) -> np.ndarray:
+        family = self.task.reward.family
+        if family == "separate_blocks":
+            return self._separate_goal(state, block)
+        if family == "block2block":
+            # Aim just short of the target block's centre: the blocks touch (< 0.05 apart)
+            # without the start block shoving the target block across the board.
+            return goal_xy + unit(state.xy(block) - goal_xy) * B2B_STANDOFF_M
+        return goal_xy
+
+    def _separate_goal(self, state: BoardState, block: str) -> np.ndarray:
+        """Push along a free direction until the block is 0.1 m from the group's centroid."""
+        avoid = self.task.reward.avoid_blocks
+        centroid = np.mean([state.xy(b) for b in avoid], axis=0)
+        p = state.xy(block)
+        if self._separate_dir is None:
+            away = unit(p - centroid)
+            others = [b for b in state.blocks_on_table if b != block]
+            best = away
+            for delta in np.radians([0, 25, -25, 50, -50, 75, -75, 100, -100]):
+                c, s = np.cos(delta), np.sin(delta)
+                u = np.array([c * away[0] - s * away[1], s * away[0] + c * away[1]])
+                reach = support(block, state.block_yaw[block], -u) + PUSHER_RADIUS_M
+                staging = p - u * (reach + STAGING_GAP_M)
+                if all(np.linalg.norm(staging - state.xy(o)) > bounding_radius(o) + PUSHER_RADIUS_M
+                       + 0.004 for o in others):
+                    best = u
+                    break
+            self._separate_dir = best
+        u = self._separate_dir
+        # Solve |p + t u - centroid| = magnitude for the forward root t.
+        rel = p - centroid
+        b = float(np.dot(rel, u))
+        disc = b * b - (float(np.dot(rel, rel)) - SEPARATE_MAGNITUDE ** 2)
+        t = -b + np.sqrt(max(disc, 0.0))
+        return p + max(t, 0.0) * u
+
+    # -- policy ------------------------------------------------------------------------------
+    def act(self, obs: dict[str, Any]) -> np.ndarray:
+        state = self._state()
+        goal = self.task.reward.goal(state)
+        protected = self._protected()
+        if goal.kind == "point":
+            block_xy = goal.target_xy
+            approach = block_xy + unit(state.effector_target_xy - block_xy) * 0.02
+            others = [c for c in self._effector_obstacles(state, set())
+                      if np.linalg.norm(c[0] - block_xy) > 1e-6]
+            return self._move_to(state, approach, others, FREE_SPEED_M).astype(np.float32)
+
+        block = goal.block
+        p, yaw = state.xy(block), state.block_yaw[block]
+        goal_xy = clamp_reachable(self._push_goal(state, block, goal.target_xy))
+        r_push = bounding_radius(block)
+        block_obstacles = []
+        for o in state.blocks_on_table:
+            if o == block:
+                continue
+            margin = PROTECT_MARGIN_M if o in protected else BLOCK_MARGIN_M
+            block_obstacles.append((state.xy(o), r_push + bounding_radius(o) + margin))
+        waypoint = clamp_reachable(next_waypoint(p, goal_xy, block_obstacles))
+        d = unit(waypoint - p)
+        reach = support(block, yaw, -d) + PUSHER_RADIUS_M
+        contact = p - d * reach
+        e = state.effector_xy
+        rel = e - p
+        along = float(np.dot(rel, d))
+        lateral = float(np.linalg.norm(rel - along * d))
+        behind = -(reach + STAGING_GAP_M + 0.012) < along < -(reach - 0.012)
+        if behind and lateral < 0.012:
+            remaining = float(np.linalg.norm(goal_xy - p))
+            speed = float(np.clip(0.5 * remaining, MIN_PUSH_SPEED_M, PUSH_SPEED_M))
+            step = contact + d * speed - state.effector_target_xy
+            n = float(np.linalg.norm(step))
+            limit = speed + 0.01  # never lunge into the block faster than the push itself
+            return (step if n <= limit else step / n * limit).astype(np.float32)
+        staging = p - d * (reach + STAGING_GAP_M)
+        obstacles = self._effector_obstacles(state, protected)
+        return self._move_to(state, staging, obstacles, FREE_SPEED_M).astype(np.float32)

@@ -1,0 +1,247 @@
+"""The eval CLI: Wilson intervals, seeds, episodes, videos and `sandbox eval` end to end."""
+
+from __future__ import annotations
+
+import hashlib
+import importlib.util
+import dataclasses
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import sandbox  # noqa: F401  (GL backend before mujoco)
+from sandbox.episode import EpisodeSpec, instruction_text, run_episode
+from sandbox.evaluate import EvalConfig, EvalConfigError, check_config, episode_seed, parse_tasks
+from sandbox.registry import UnknownNameError, get_task, make_agent
+from sandbox.video import write_video
+from sandbox.wilson import wilson_interval
+
+av = pytest.importorskip("av")
+
+TASK = "lt-block4-b2b"
+MAX_STEPS = 15
+HAS_ORACLE = importlib.util.find_spec("tasks.language_table.oracle") is not None
+
+
+def sandbox_cli(*args: str, cwd: Path, check: bool = True) -> subprocess.CompletedProcess:
+    proc = subprocess.run([sys.executable, "-m", "sandbox", *args], cwd=cwd,
+                          capture_output=True, text=True, timeout=600)
+    if check and proc.returncode != 0:
+        raise AssertionError(f"sandbox {' '.join(args)} failed ({proc.returncode}):\n"
+                             f"{proc.stdout}\n{proc.stderr}")
+    return proc
+
+
+def decode(path: Path) -> list[np.ndarray]:
+    with av.open(str(path)) as container:
+        stream = container.streams.video[0]
+        assert stream.codec_context.name == "h264"
+        assert stream.codec_context.pix_fmt == "yuv420p"
+        assert stream.average_rate == 10
+        return [f.to_ndarray(format="rgb24") for f in container.decode(stream)]
+
+
+def digest(frames: list[np.ndarray]) -> str:
+    return hashlib.sha256(b"".join(f.tobytes() for f in frames)).hexdigest()
+
+
+# -- Wilson -------------------------------------------------------------------------------
+@pytest.mark.parametrize("k, n, expected", [
+    (0, 10, (0.0, 0.2775)),
+    (5, 10, (0.2366, 0.7634)),
+    (10, 10, (0.7225, 1.0)),
+    (1, 20, (0.0089, 0.2361)),
+    (0, 1, (0.0, 0.7935)),
+])
+def test_wilson_interval_known_values(k, n, expected):
+    low, high = wilson_interval(k, n)
+    assert low == pytest.approx(expected[0], abs=1e-4)
+    assert high == pytest.approx(expected[1], abs=1e-4)
+    assert 0.0 <= low <= k / n <= high <= 1.0
+
+
+def test_wilson_interval_edges():
+    assert wilson_interval(0, 0) == (0.0, 1.0)
+    lo90, hi90 = wilson_interval(5, 10, z=1.645)
+    lo95, hi95 = wilson_interval(5, 10)
+    assert lo95 < lo90 < 0.5 < hi90 < hi95
+    for bad in [(-1, 10), (11, 10), (0, -1)]:
+        with pytest.raises(ValueError):
+            wilson_interval(*bad)
+
+
+# -- seeds, specs, config ----------------------------------------------------------------
+def test_episode_seeds_are_deterministic_and_distinct():
+    seeds = {episode_seed(0, t, e) for t in ("lt-block4-b2b", "lt-block8-b2b") for e in range(50)}
+    assert len(seeds) == 100
+    assert episode_seed(0, TASK, 3) == episode_seed(0, TASK, 3)
+    assert episode_seed(0, TASK, 3) != episode_seed(1, TASK, 3)
+    assert all(0 <= s < 2**32 for s in seeds)
+    spec = EpisodeSpec(TASK, "random", seed=7, max_steps=5)
+    assert spec.agent_seed != spec.seed
+    assert spec.agent_seed == EpisodeSpec(TASK, "x", seed=7, max_steps=9).agent_seed
+    with pytest.raises(ValueError):
+        EpisodeSpec(TASK, "random", seed=0, max_steps=0)
+
+
+def test_check_config_rejects_bad_input(tmp_path):
+    ok = EvalConfig(tasks=(TASK,), out=tmp_path, agent="random", episodes=1)
+    check_config(ok)
+    assert parse_tasks(" a, b,,a ") == ("a", "b")
+    for change in [dict(episodes=0), dict(workers=0), dict(max_steps=-1), dict(seed=-1),
+                   dict(tasks=()), dict(image_size=(0, 5))]:
+        with pytest.raises(EvalConfigError):
+            check_config(dataclasses.replace(ok, **change))
+    with pytest.raises(UnknownNameError, match="valid tasks: .*lt-block4-b2b"):
+        check_config(dataclasses.replace(ok, tasks=("nope",)))
+    with pytest.raises(UnknownNameError, match="valid agents: .*random"):
+        check_config(dataclasses.replace(ok, agent="nope"))
+
+
+def test_instruction_text_decodes_byte_arrays():
+    codes = np.zeros(512, dtype=np.int32)
+    codes[:5] = list(b"push ")
+    assert instruction_text(codes) == "push "
+    assert instruction_text(b"hi\0\0") == "hi"
+    assert instruction_text("hi") == "hi"
+
+
+# -- episode and video --------------------------------------------------------------------
+def test_run_episode_records_one_frame_per_step_plus_reset():
+    task = get_task(TASK)
+    env = task.make_env(render_mode="rgb_array", image_size=None, render_size=(60, 80),
+                        max_episode_steps=50)
+    try:
+        spec = EpisodeSpec(TASK, "random", seed=3, max_steps=4)
+        agent = make_agent("random", task, env, spec.agent_seed)
+        result = run_episode(spec, env, agent, record_video=True)
+        assert result.steps == 4 and not result.success  # spec.max_steps caps a longer env
+        assert len(result.frames) == result.steps + 1
+        assert result.frames[0].shape == (60, 80, 3) and result.frames[0].dtype == np.uint8
+        assert result.instruction and result.seed == 3 and result.wall_s > 0
+        again = run_episode(spec, env, make_agent("random", task, env, spec.agent_seed), False)
+        assert again.frames is None and again.record() == result.record()
+    finally:
+        env.close()
+
+
+def test_write_video_pads_odd_sizes_and_is_atomic(tmp_path):
+    frames = [np.full((31, 45, 3), 10 * i, np.uint8) for i in range(7)]
+    path = write_video(tmp_path / "v.mp4", frames, caption="push the red moon to the blue cube")
+    decoded = decode(path)
+    assert len(decoded) == 7
+    assert decoded[0].shape[0] % 2 == 0 and decoded[0].shape[1] == 46
+    assert decoded[0].shape[0] > 32  # the caption band went under the picture
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["v.mp4"]
+    with pytest.raises(ValueError):
+        write_video(tmp_path / "empty.mp4", [])
+    assert not (tmp_path / "empty.mp4").exists()
+
+
+# -- the CLI end to end -------------------------------------------------------------------
+def _eval_args(out: str, workers: int, *extra: str) -> list[str]:
+    return ["eval", "--task", TASK, "--agent", "random", "--episodes", "2", "--seed", "0",
+            "--out", out, "--workers", str(workers), "--max-steps", str(MAX_STEPS), *extra]
+
+
+@pytest.fixture(scope="module")
+def one_worker_run(tmp_path_factory) -> Path:
+    cwd = tmp_path_factory.mktemp("eval1")
+    sandbox_cli(*_eval_args("tmp", 1), cwd=cwd)
+    return cwd / "tmp"
+
+
+def test_cli_eval_writes_results_videos_table_and_plot(one_worker_run):
+    out = one_worker_run
+    results = json.loads((out / "results.json").read_text())
+    meta = results["metadata"]
+    assert meta["agent"] == "random" and meta["tasks"] == [TASK] and meta["base_seed"] == 0
+    assert meta["gl_backend"] == sandbox.GL_BACKEND and meta["image_size"] == [180, 320]
+    assert meta["versions"]["mujoco"] and meta["versions"]["mink"] and meta["date"]
+    assert meta["command"].startswith("sandbox eval --task lt-block4-b2b")
+    episodes = results["per_episode"]
+    assert [e["episode"] for e in episodes] == [0, 1]
+    for e in episodes:
+        assert e["task"] == TASK and e["seed"] == episode_seed(0, TASK, e["episode"])
+        assert isinstance(e["instruction"], str) and e["instruction"]
+        assert isinstance(e["success"], bool) and 1 <= e["steps"] <= MAX_STEPS
+        name = f"{TASK}_{e['episode']}_{'success' if e['success'] else 'failure'}.mp4"
+        assert e["video"] == name
+        frames = decode(out / name)
+        assert len(frames) in (e["steps"] + 1, e["steps"])
+        assert frames[0].shape == (180, 320, 3)
+    agg = results["per_task"][TASK]
+    assert agg["episodes"] == 2 and agg["successes"] == sum(e["success"] for e in episodes)
+    assert agg["wilson_95"] == list(wilson_interval(agg["successes"], 2))
+    assert agg["mean_steps"] == pytest.approx(np.mean([e["steps"] for e in episodes]))
+    table = (out / "results.md").read_text()
+    assert f"| {TASK} | 2 | {agg['successes']} |" in table and "Wilson" in table
+    png = (out / "success.png").read_bytes()
+    assert png.startswith(b"\x89PNG") and len(png) > 1000
+    assert not [p for p in out.iterdir() if p.name.startswith(".")]  # no temp files left
+
+
+def test_cli_two_workers_match_one(one_worker_run, tmp_path):
+    sandbox_cli(*_eval_args("tmp", 2), cwd=tmp_path)
+    one = json.loads((one_worker_run / "results.json").read_text())
+    two = json.loads((tmp_path / "tmp" / "results.json").read_text())
+    assert two["metadata"]["workers"] == 2
+    assert two["per_episode"] == one["per_episode"]
+    for e in one["per_episode"]:  # the same pixels, too
+        assert digest(decode(one_worker_run / e["video"])) == digest(decode(tmp_path / "tmp" /
+                                                                            e["video"]))
+
+
+def test_cli_no_video_and_image_size(tmp_path):
+    sandbox_cli("eval", "--task", TASK, "--agent", "random", "--episodes", "1", "--out", "o",
+                "--max-steps", "3", "--no-video", "--image-size", "none", "--no-progress",
+                cwd=tmp_path)
+    out = tmp_path / "o"
+    assert not list(out.glob("*.mp4"))
+    results = json.loads((out / "results.json").read_text())
+    assert results["metadata"]["image_size"] is None and results["per_episode"][0]["video"] is None
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--task", "lt-nope"], "valid tasks: "),
+    (["--task", f"{TASK},lt-nope"], "unknown task 'lt-nope'"),
+    (["--task", TASK, "--agent", "nope"], "valid agents: "),
+    (["--task", TASK, "--episodes", "0"], "--episodes: must be positive"),
+    (["--task", TASK, "--workers", "0"], "--workers: must be positive"),
+    (["--task", TASK, "--image-size", "180by320"], "expected HxW"),
+])
+def test_cli_bad_input_exits_2_without_traceback(tmp_path, args, message):
+    proc = sandbox_cli("eval", *args, "--out", "o", cwd=tmp_path, check=False)
+    assert proc.returncode == 2
+    assert message in proc.stderr and "Traceback" not in proc.stderr
+    if "valid tasks" in message:
+        assert TASK in proc.stderr and "lt-block8-b2bR" in proc.stderr
+    assert not (tmp_path / "o").exists()
+
+
+def test_cli_list(tmp_path):
+    proc = sandbox_cli("list", cwd=tmp_path)
+    assert TASK in proc.stdout and "lt-nchoosek-test-b2b" in proc.stdout
+    assert "random" in proc.stdout and "oracle" in proc.stdout
+
+
+@pytest.mark.skipif(not HAS_ORACLE, reason="tasks/language_table/oracle.py not written yet")
+def test_cli_oracle_succeeds_and_workers_agree(tmp_path):
+    args = ["eval", "--task", TASK, "--episodes", "2", "--seed", "1", "--max-steps", "80"]
+    sandbox_cli(*args, "--out", "one", "--workers", "1", cwd=tmp_path)
+    sandbox_cli(*args, "--out", "two", "--workers", "2", "--no-video", cwd=tmp_path)
+    one = json.loads((tmp_path / "one" / "results.json").read_text())
+    two = json.loads((tmp_path / "two" / "results.json").read_text())
+    assert one["metadata"]["agent"] == "oracle"
+    assert any(e["success"] for e in one["per_episode"])
+    for e in one["per_episode"]:
+        assert (tmp_path / "one" / e["video"]).exists()
+        if e["success"]:
+            assert e["video"].endswith("_success.mp4") and e["steps"] < 80
+            assert len(decode(tmp_path / "one" / e["video"])) == e["steps"] + 1
+    strip = (lambda entries: [{k: v for k, v in e.items() if k != "video"} for e in entries])
+    assert strip(one["per_episode"]) == strip(two["per_episode"])
