@@ -7,6 +7,7 @@ Without a seed, episodes continue one rng stream seeded at the first reset.
 
 from __future__ import annotations
 
+import string
 from typing import Any
 
 import gymnasium as gym
@@ -56,7 +57,7 @@ class TabletopEnv(gym.Env):
         self.metadata = {**self.metadata, "render_fps": int(task.control_hz)}
         self.action_space = self.controller.action_space
         spaces = dict(task.observation_spaces())
-        spaces["instruction"] = gym.spaces.Text(max_length=INSTRUCTION_MAX_CHARS)
+        spaces["instruction"] = gym.spaces.Text(INSTRUCTION_MAX_CHARS, charset=string.printable)
         if self.image_size is not None:
             spaces["rgb"] = gym.spaces.Box(0, 255, (*self.image_size, 3), dtype=np.uint8)
         self.observation_space = gym.spaces.Dict(spaces)

@@ -168,7 +168,7 @@ class LanguageTableTask(Task):
         out = {}
         for b in self.scene_blocks:
             pos, yaw = self.block_pose(data, b)
-            out[b] = {"position": pos, "yaw": np.float64(yaw), "color": block_color(b),
+            out[b] = {"position": pos, "yaw": np.array(yaw), "color": block_color(b),
                       "shape": block_shape(b), "on_table": int(b in self.on_table)}
         return out
 
