@@ -18,8 +18,8 @@ setup: $(STAMP)
 
 # A headless oracle evaluation batch: videos, results.json, a results table and a bar chart.
 demo: $(STAMP)
-	$(VPY) -m sandbox eval --task lt-block4-b2b,lt-block8-b2bR,lt-block4-b2R --agent oracle \
-	  --episodes 4 --seed 0 --workers 2 --out runs/demo
+	$(VPY) -m sandbox eval --task lt-block4-b2b,lt-block8-b2bR,lt-block8-separate,lt-nchoosek-test-b2R \
+	  --agent oracle --episodes 6 --seed 0 --workers 2 --caption --out runs/demo
 	@cat runs/demo/results.md
 
 test: $(STAMP)
@@ -27,6 +27,11 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	$(VPY) bench/env_speed.py
+
+# The README's oracle table: 200 seeded episodes for every family and block set.
+oracle-table: $(STAMP)
+	$(VPY) -m sandbox eval --task $$(cat bench/oracle_tasks.txt) --agent oracle --episodes 200 \
+	  --seed 0 --workers 2 --no-video --image-size none --out runs/oracle-200
 
 clean:
 	rm -rf runs .pytest_cache

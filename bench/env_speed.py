@@ -48,6 +48,16 @@ def bench_blocks(blocks: str, steps: int) -> dict:
         res[f"steps_per_s_{label}"] = 1.0 / float(np.mean(step_times))
         if label == "with_image":
             ctl = env.controller
+            env.reset(seed=1)
+            xy_err, z_err = [], []
+            for _ in range(steps):  # tracking at full speed (uniform random 0.1 m steps)
+                env.step(rng.uniform(-0.1, 0.1, 2))
+                err = ctl.effector_xyz(env.data) - ctl.target_xyz()
+                xy_err.append(np.linalg.norm(err[:2]))
+                z_err.append(abs(err[2]))
+            res["tracking_error_mm_mean"] = 1e3 * float(np.mean(xy_err))
+            res["tracking_error_mm_max"] = 1e3 * float(np.max(xy_err))
+            res["height_error_mm_max"] = 1e3 * float(np.max(z_err))
             ik = _time(lambda: ctl.ik.solve(ctl.target_xyz(), ctl._quat, ctl.control_dt), 200)
             res["ik_solve_ms"] = 1e3 * float(np.median(ik))
             for size in ((224, 224), (180, 320)):
@@ -85,7 +95,9 @@ def main() -> None:
               f"IK {r['ik_solve_ms']:.2f} ms; render {r['render_fps_224x224']:.0f} fps 224x224, "
               f"{r['render_fps_180x320']:.0f} fps 320x180; x{r['speedup_vs_original_idle']:.1f} vs "
               f"original idle, x{r['speedup_vs_original_contended'][0]:.1f}-"
-              f"{r['speedup_vs_original_contended'][1]:.1f} vs its contended 85-122 ms")
+              f"{r['speedup_vs_original_contended'][1]:.1f} vs its contended 85-122 ms; "
+              f"tracking {r['tracking_error_mm_mean']:.1f} mm mean / {r['tracking_error_mm_max']:.1f}"
+              f" mm max, height within {r['height_error_mm_max']:.1f} mm")
     print(f"wrote {out}")
 
 

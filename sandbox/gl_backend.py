@@ -10,9 +10,11 @@ from __future__ import annotations
 import ctypes
 import ctypes.util
 import os
+import sys
 
 _EGL_PLATFORM_DEVICE_EXT = 0x313F
 BACKENDS = ("egl", "osmesa", "glfw")
+MUJOCO_IMPORTED_FIRST = False
 
 
 class RenderBackendError(RuntimeError):
@@ -72,6 +74,10 @@ def choose_backend() -> str:
     Child processes inherit the choice through the environment, so the probe runs once.
     """
     chosen = os.environ.get("MUJOCO_GL")
+    if not chosen and "mujoco" in sys.modules:
+        # mujoco already picked its platform (GLFW without MUJOCO_GL): too late to choose.
+        global MUJOCO_IMPORTED_FIRST
+        MUJOCO_IMPORTED_FIRST = True
     if chosen:
         if chosen not in BACKENDS:
             raise RenderBackendError(

@@ -8,7 +8,10 @@ than MuJoCo's defaults. Keep one Renderer stack per process.
 
 from __future__ import annotations
 
+import os
+
 import sandbox  # noqa: F401  (chooses MUJOCO_GL before mujoco loads)
+from sandbox import gl_backend
 
 import mujoco
 import numpy as np
@@ -30,7 +33,15 @@ class Renderer:
             )
         self.model = model
         self.height, self.width = height, width
-        self._renderer = mujoco.Renderer(model, height=height, width=width)
+        try:
+            self._renderer = mujoco.Renderer(model, height=height, width=width)
+        except mujoco.FatalError as err:
+            hint = (" mujoco was imported before sandbox, so it could not use the headless "
+                    "backend: import sandbox first or set MUJOCO_GL=egl."
+                    if gl_backend.MUJOCO_IMPORTED_FIRST else "")
+            raise gl_backend.RenderBackendError(
+                f"cannot create an OpenGL context with MUJOCO_GL="
+                f"{os.environ.get('MUJOCO_GL')!r}: {err}.{hint}") from err
         self._option = mujoco.MjvOption()
         mujoco.mjv_defaultOption(self._option)
         self._option.sitegroup[:] = 0  # sites are markers for code, not for cameras
