@@ -22,6 +22,7 @@ import json
 import multiprocessing as mp
 import multiprocessing.util
 import os
+import sys
 import platform
 import re
 import shlex
@@ -239,8 +240,10 @@ def evaluate(config: EvalConfig) -> dict[str, Any]:
     start = time.perf_counter()
     done: list[dict[str, Any]] = []
     successes = 0
+    # Redraw at most every 5 s when stderr is a log file rather than a terminal.
+    interval = 0.1 if sys.stderr.isatty() else 5.0
     with tqdm(total=len(specs), unit="ep", desc=f"eval {config.agent}", dynamic_ncols=True,
-              disable=not config.progress) as bar:
+              disable=not config.progress, mininterval=interval) as bar:
         for item in _iter_results(config, specs):
             done.append(item)
             successes += bool(item["entry"]["success"])

@@ -39,6 +39,7 @@ PROTECT_MARGIN_M = 0.02
 # behind the block; goals outside (b2abs corners, the top edge) are reached via their radius.
 REACH_MARGIN_M = 0.045
 B2B_STANDOFF_M = 0.03
+B2BR_OVERSHOOT_M = 0.02
 
 
 def clamp_reachable(xy: np.ndarray) -> np.ndarray:
@@ -110,6 +111,12 @@ class PushOracle:
             # Aim just short of the target block's centre: the blocks touch (< 0.05 apart)
             # without the start block shoving the target block across the board.
             return goal_xy + unit(state.xy(block) - goal_xy) * B2B_STANDOFF_M
+        if family == "block2block_relative_location":
+            # Success holds within 0.04 of B + [0.5, 1.1] x offset; aim past the far end so the
+            # block path can keep clear of B (diagonal offsets are only 0.057 m long).
+            anchor = state.xy(self.task.reward.target_block)
+            offset = goal_xy - anchor
+            return anchor + unit(offset) * (1.1 * float(np.linalg.norm(offset)) + B2BR_OVERSHOOT_M)
         return goal_xy
 
     def _separate_goal(self, state: BoardState, block: str) -> np.ndarray:
