@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 import sandbox
+from sandbox.atomic import write_text_atomic
 from tasks.language_table.env import make_env
 
 ORIGINAL_STEP_MS = {"block4": {"idle": 52.6, "contended": (104.0, 122.0)},
@@ -85,9 +86,7 @@ def main() -> None:
     }
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_suffix(".tmp")
-    tmp.write_text(json.dumps(report, indent=2))
-    tmp.replace(out)
+    write_text_atomic(out, json.dumps(report, indent=2))
     for b, r in report["results"].items():
         print(f"{b}: step {r['step_ms_with_image']:.2f} ms with image "
               f"({r['steps_per_s_with_image']:.0f} steps/s), {r['step_ms_no_image']:.2f} ms without "

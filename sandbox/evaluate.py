@@ -22,10 +22,10 @@ import json
 import multiprocessing as mp
 import multiprocessing.util
 import os
-import sys
 import platform
 import re
 import shlex
+import sys
 import time
 from dataclasses import dataclass, field
 from importlib import metadata as _metadata
@@ -35,6 +35,7 @@ from typing import Any, Iterator, Sequence
 import numpy as np
 
 import sandbox
+from sandbox.atomic import atomic_path, write_text_atomic
 from sandbox.episode import EpisodeSpec, run_episode
 from sandbox.registry import UnknownNameError, agent_names, get_task, make_agent
 from sandbox.video import CODEC, DEFAULT_FPS, PIX_FMT, write_video
@@ -391,31 +392,15 @@ def write_success_plot(path: Path, results: dict[str, Any]) -> Path:
                      f"seed {meta['base_seed']}", fontsize=9)
         ax.grid(axis="y", alpha=0.3)
         fig.tight_layout()
-        tmp = _tmp_name(path)
-        try:
+        with atomic_path(path) as tmp:
             fig.savefig(tmp, format="png")
-            os.replace(tmp, path)
-        except BaseException:
-            tmp.unlink(missing_ok=True)
-            raise
     finally:
         plt.close(fig)
     return path
 
 
-def _tmp_name(path: Path) -> Path:
-    return path.with_name(f".{path.name}.{os.getpid()}.tmp")
-
-
 def write_text(path: Path, text: str) -> Path:
-    tmp = _tmp_name(path)
-    try:
-        tmp.write_text(text, encoding="utf-8")
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-    return path
+    return write_text_atomic(path, text)
 
 
 def write_json(path: Path, data: Any) -> Path:

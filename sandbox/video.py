@@ -15,6 +15,8 @@ from typing import Iterable, Sequence
 
 import numpy as np
 
+from sandbox.atomic import atomic_path
+
 DEFAULT_FPS = 10
 CODEC = "libx264"
 PIX_FMT = "yuv420p"
@@ -65,8 +67,7 @@ def write_video(path: str | os.PathLike, frames: Iterable[np.ndarray], fps: int 
     if first.ndim != 3 or first.shape[2] != 3:
         raise ValueError(f"frames must be (H, W, 3) RGB, got shape {first.shape}")
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp{path.suffix or '.mp4'}")
-    try:
+    with atomic_path(path) as tmp:
         with av.open(str(tmp), mode="w", format="mp4") as container:
             stream = None
             for i, frame in enumerate(frames):
@@ -86,8 +87,4 @@ def write_video(path: str | os.PathLike, frames: Iterable[np.ndarray], fps: int 
                 out.time_base = Fraction(1, int(fps))
                 container.mux(stream.encode(out))
             container.mux(stream.encode(None))
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
     return path

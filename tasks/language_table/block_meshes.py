@@ -24,11 +24,12 @@ OBJs were not available to check).
 from __future__ import annotations
 
 import argparse
-import os
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
+from sandbox.atomic import write_text_atomic
 
 BLOCK_HEIGHT_M = 0.0381
 SHAPES = ("moon", "cube", "star", "pentagon")
@@ -242,9 +243,7 @@ def write_meshes(out_dir: Path | str = DEFAULT_OUT_DIR) -> list[Path]:
     paths = []
     for shape in SHAPES:
         path = out / f"{shape}.obj"
-        tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-        tmp.write_text(to_obj(block_mesh(shape), shape), encoding="ascii", newline="\n")
-        os.replace(tmp, path)
+        write_text_atomic(path, to_obj(block_mesh(shape), shape), encoding="ascii")
         paths.append(path)
     return paths
 

@@ -55,6 +55,12 @@ def next_waypoint(a: np.ndarray, b: np.ndarray, obstacles: list[Circle]) -> np.n
     return a + rotate2(u, side * alpha) * max(length, 0.02)
 
 
+def _clear(a: np.ndarray, b: np.ndarray, obstacles: list[Circle]) -> bool:
+    """Segment ``ab`` stays out of every circle that holds neither end."""
+    return all(segment_distance(a, b, c)[0] >= r for c, r in obstacles
+               if np.linalg.norm(b - c) >= r and np.linalg.norm(a - c) >= r)
+
+
 _NEIGHBOURS = ((1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (1, -1), (-1, 1), (-1, -1))
 
 
@@ -84,9 +90,7 @@ class GridPlanner:
 
     def next_point(self, start: np.ndarray, goal: np.ndarray, obstacles: list[Circle]) -> np.ndarray:
         """A point a few cells along the shortest free path; ``goal`` if it is in sight."""
-        clear = all(segment_distance(start, goal, c)[0] >= r for c, r in obstacles
-                    if np.linalg.norm(goal - c) >= r and np.linalg.norm(start - c) >= r)
-        if clear:
+        if _clear(start, goal, obstacles):
             return goal
         occ = self.blocked(obstacles)
         gi, gj = self._cell(goal)
@@ -114,10 +118,12 @@ class GridPlanner:
                 return goal
             k = np.argmin(np.sum((self.centres[reached[:, 0], reached[:, 1]] - start) ** 2, axis=1))
             return self.centres[tuple(reached[k])]
+        path = []
         i, j = si, sj
         for _ in range(self.lookahead):
             if dist[i, j] == 0:
-                return goal
+                path.append(goal)
+                break
             best = None
             for di, dj in _NEIGHBOURS:
                 a, b = i + di, j + dj
@@ -127,4 +133,11 @@ class GridPlanner:
             if best is None:
                 break
             i, j = best
-        return self.centres[i, j]
+            path.append(self.centres[i, j])
+        if not path:
+            return goal
+        # The farthest of those path points in straight sight (no corner cutting).
+        for point in reversed(path[1:]):
+            if _clear(start, point, obstacles):
+                return point
+        return path[0]

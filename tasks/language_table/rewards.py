@@ -136,7 +136,12 @@ class Reward(ABC):
     def goal(self, state: BoardState) -> Goal: ...
 
     @abstractmethod
-    def info(self) -> dict: ...
+    def _task_info(self) -> dict:
+        """The family's own JSON-serialisable fields (blocks, direction, target)."""
+
+    def info(self) -> dict:
+        """JSON-serialisable description of the current task."""
+        return {"family": self.family, "instruction": self.instruction, **self._task_info()}
 
     def _finish_reset(self, state: BoardState) -> bool:
         """Mark the task valid unless it is already solved (then it is a FAILURE)."""
@@ -202,10 +207,8 @@ class Block2Block(Reward):
         self._target_xy = state.xy(self.target_block)
         return Goal(self.start_block, self._target_xy.copy(), "push")
 
-    def info(self) -> dict:
+    def _task_info(self) -> dict:
         return {
-            "family": self.family,
-            "instruction": self.instruction,
             "block": self.start_block,
             "target_block": self.target_block,
             "target_xy": _xy_list(self._target_xy),
@@ -252,10 +255,8 @@ class Block2RelativeLocation(Reward):
         self._check_ready()
         return Goal(self.block, self.target_xy.copy(), "push")
 
-    def info(self) -> dict:
+    def _task_info(self) -> dict:
         return {
-            "family": self.family,
-            "instruction": self.instruction,
             "block": self.block,
             "direction": self.direction,
             "distance_mode": self.distance_mode,
@@ -296,10 +297,8 @@ class Block2AbsoluteLocation(Reward):
         self._check_ready()
         return Goal(self.block, self.target_xy.copy(), "push")
 
-    def info(self) -> dict:
+    def _task_info(self) -> dict:
         return {
-            "family": self.family,
-            "instruction": self.instruction,
             "block": self.block,
             "location": self.location,
             "target_xy": _xy_list(self.target_xy),
@@ -372,10 +371,8 @@ class Block2BlockRelativeLocation(Reward):
         self._target_xy = self.target_for(state)
         return Goal(self.block, self._target_xy.copy(), "push")
 
-    def info(self) -> dict:
+    def _task_info(self) -> dict:
         return {
-            "family": self.family,
-            "instruction": self.instruction,
             "block": self.block,
             "target_block": self.target_block,
             "direction": self.direction,
@@ -446,10 +443,8 @@ class SeparateBlocks(Reward):
         self._target_xy = separate_target(state, self.block, self.avoid_blocks)
         return Goal(self.block, self._target_xy.copy(), "push")
 
-    def info(self) -> dict:
+    def _task_info(self) -> dict:
         return {
-            "family": self.family,
-            "instruction": self.instruction,
             "block": self.block,
             "avoid_blocks": list(self.avoid_blocks),
             "target_xy": _xy_list(self._target_xy),
@@ -491,10 +486,8 @@ class Point2Block(Reward):
         self._target_xy = state.xy(self.block)
         return Goal(None, self._target_xy.copy(), "point")
 
-    def info(self) -> dict:
+    def _task_info(self) -> dict:
         return {
-            "family": self.family,
-            "instruction": self.instruction,
             "block": self.block,
             "target_xy": _xy_list(self._target_xy),
         }

@@ -1,0 +1,84 @@
+"""The scripted oracle on real physics: it must solve every family (the data generator)."""
+
+import numpy as np
+import pytest
+
+from tasks.language_table.env import make_env
+from tasks.language_table.oracle import PushOracle
+from tasks.language_table.path_planning import GridPlanner, next_waypoint, segment_distance
+
+
+@pytest.mark.parametrize("blocks,family", [
+    ("block4", "b2b"), ("block4", "b2bR"), ("block4", "b2R"), ("block4", "b2abs"),
+    ("block4", "separate"), ("block4", "point"), ("block8", "b2b"), ("nchoosek", "b2bR"),
+])
+def test_oracle_solves_seeded_episodes(blocks, family):
+    env = make_env(blocks, family, image_size=None)
+    oracle = PushOracle(env)
+    solved, steps = 0, []
+    for seed in range(6):
+        obs, info = env.reset(seed=seed)
+        oracle.reset(obs, info)
+        for _ in range(200):
+            obs, _, terminated, truncated, info = env.step(oracle.act(obs))
+            if terminated or truncated:
+                break
+        solved += info["success"]
+        steps.append(info["steps"])
+    assert solved >= 5, (blocks, family, solved, steps)
+
+
+def test_oracle_is_deterministic():
+    runs = []
+    for _ in range(2):
+        env = make_env("block8", "b2bR", image_size=None)
+        oracle = PushOracle(env)
+        obs, info = env.reset(seed=7)
+        oracle.reset(obs, info)
+        actions = []
+        for _ in range(20):
+            a = oracle.act(obs)
+            actions.append(a)
+            obs, *_ = env.step(a)
+        runs.append(np.array(actions))
+    np.testing.assert_array_equal(runs[0], runs[1])
+
+
+def test_b2bR_oracle_rarely_drags_the_anchor_block():
+    env = make_env("block4", "b2bR", image_size=None)
+    oracle = PushOracle(env)
+    dragged = 0
+    for seed in range(8):
+        obs, info = env.reset(seed=seed)
+        oracle.reset(obs, info)
+        for _ in range(200):
+            obs, _, terminated, truncated, info = env.step(oracle.act(obs))
+            if terminated or truncated:
+                break
+        dragged += env.task.reward.dragged(env.task.board_state(env.data))
+    assert dragged <= 1, dragged
+
+
+def test_tangent_waypoint_goes_around_a_circle():
+    a, b = np.array([0.0, 0.0]), np.array([1.0, 0.0])
+    obstacle = (np.array([0.5, 0.01]), 0.1)
+    w = next_waypoint(a, b, [obstacle])
+    assert segment_distance(a, w, obstacle[0])[0] >= 0.1 - 1e-9
+    assert w[1] < 0  # the side away from the circle's offset centre
+    assert np.array_equal(next_waypoint(a, b, []), b)
+
+
+def test_grid_planner_finds_the_gap_in_a_wall():
+    planner = GridPlanner((0.0, 0.5), (-0.3, 0.3))
+    # A wall of circles across y at x = 0.25 with one gap at y = 0.2.
+    wall = [(np.array([0.25, y]), 0.035) for y in np.arange(-0.3, 0.15, 0.05)]
+    start, goal = np.array([0.05, 0.0]), np.array([0.45, 0.0])
+    pos = start
+    for _ in range(200):
+        nxt = planner.next_point(pos, goal, wall)
+        step = nxt - pos
+        pos = pos + step * min(1.0, 0.02 / max(np.linalg.norm(step), 1e-9))
+        assert all(np.linalg.norm(pos - c) >= r - 0.002 for c, r in wall), pos
+        if np.linalg.norm(pos - goal) < 1e-6:
+            break
+    assert np.linalg.norm(pos - goal) < 1e-6
