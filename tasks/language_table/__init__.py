@@ -16,6 +16,23 @@ from sandbox.registry import TaskSpec
 
 FAMILIES = ("b2b", "b2bR", "b2R", "b2abs", "separate", "point")
 BLOCK_SET_NAMES = ("block4", "block8", "nchoosek")
+FAMILY_TITLES = {"b2b": "block to block", "b2bR": "block to a side of a block",
+                 "b2R": "block in a direction", "b2abs": "block to a board location",
+                 "separate": "separate a block from its group", "point": "point at a block"}
+TRAIN_FAMILIES = ("b2b",)
+UNSEEN_TEMPLATE_FAMILIES = ("b2bR", "b2R")
+
+
+def distribution(blocks: str, family: str, split: str) -> tuple[str, ...]:
+    """Where a task sits relative to the training distribution (Block-4, b2b)."""
+    tags = []
+    if blocks == "block8" or (blocks == "nchoosek" and split == "test"):
+        tags.append("unseen-scene")
+    if family in UNSEEN_TEMPLATE_FAMILIES:
+        tags.append("unseen-template")
+    if blocks == "block4" and family in TRAIN_FAMILIES:
+        tags.append("train")
+    return tuple(tags)
 
 if "LanguageTable-v0" not in gym.registry:
     gym.register(id="LanguageTable-v0", entry_point="tasks.language_table.env:make_env")
@@ -40,12 +57,15 @@ def task_specs() -> list[TaskSpec]:
         for split in splits:
             for family in FAMILIES:
                 name = f"lt-{blocks}-{family}" if split == "train" else f"lt-{blocks}-test-{family}"
-                tags = ("language_table", blocks, family, split)
+                where = distribution(blocks, family, split)
+                tags = ("language_table", blocks, family, f"split-{split}", *where)
+                scenes = f"{blocks} {split} combinations" if blocks == "nchoosek" else blocks
                 specs.append(TaskSpec(
                     name=name,
                     make_env=partial(_make_env, blocks, family, split),
                     make_oracle=_make_oracle,
-                    description=f"LanguageTable {blocks} ({split} scenes), family {family}",
+                    description=f"LanguageTable {scenes}: {FAMILY_TITLES[family]}"
+                                + (f" [{', '.join(where)}]" if where else ""),
                     tags=tags,
                 ))
     return specs

@@ -19,3 +19,26 @@ def test_unset_mujoco_gl_picks_egl_here():
     expected = "egl" if _egl_available() else "osmesa"
     assert out.stdout.strip() == expected
 
+
+
+def test_no_backend_names_the_debian_packages(monkeypatch):
+    import pytest
+
+    from sandbox import gl_backend
+
+    monkeypatch.delenv("MUJOCO_GL", raising=False)
+    monkeypatch.setattr(gl_backend, "_egl_available", lambda: False)
+    monkeypatch.setattr(gl_backend, "_osmesa_available", lambda: False)
+    with pytest.raises(gl_backend.RenderBackendError, match="libosmesa6") as err:
+        gl_backend.choose_backend()
+    assert "libegl1" in str(err.value)
+
+
+def test_osmesa_is_the_fallback(monkeypatch):
+    from sandbox import gl_backend
+
+    monkeypatch.delenv("MUJOCO_GL", raising=False)
+    monkeypatch.setattr(gl_backend, "_egl_available", lambda: False)
+    monkeypatch.setattr(gl_backend, "_osmesa_available", lambda: True)
+    assert gl_backend.choose_backend() == "osmesa"
+    monkeypatch.setenv("MUJOCO_GL", "egl")  # restore for the rest of the session

@@ -1,0 +1,50 @@
+"""Every registered task builds, resets, steps, and has an oracle (like dm_control's suite test)."""
+
+import numpy as np
+import pytest
+
+from sandbox import registry
+from tasks.language_table import BLOCK_SET_NAMES, FAMILIES
+
+NAMES = sorted(registry.tasks())
+
+
+def test_names_cover_every_family_and_block_set():
+    for blocks in BLOCK_SET_NAMES:
+        for family in FAMILIES:
+            assert f"lt-{blocks}-{family}" in NAMES
+            if blocks == "nchoosek":
+                assert f"lt-nchoosek-test-{family}" in NAMES
+
+
+def test_distribution_tags():
+    tags = {n: registry.get_task(n).tags for n in NAMES}
+    assert "train" in tags["lt-block4-b2b"]
+    assert "unseen-template" in tags["lt-block4-b2bR"] and "train" not in tags["lt-block4-b2bR"]
+    assert "unseen-scene" in tags["lt-block8-b2b"]
+    assert "unseen-scene" in tags["lt-nchoosek-test-b2b"]
+    assert "unseen-scene" not in tags["lt-nchoosek-b2b"]
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_every_task_runs(name):
+    spec = registry.get_task(name)
+    env = spec.make_env(image_size=None, max_episode_steps=3)
+    obs, info = env.reset(seed=0)
+    assert obs["instruction"] and not info["success"]
+    agent = registry.make_agent("oracle", spec, env, seed=0)
+    agent.reset(obs, info)
+    for _ in range(3):
+        action = agent.act(obs)
+        assert env.action_space.contains(np.asarray(action, dtype=np.float32))
+        obs, reward, terminated, truncated, info = env.step(action)
+        assert np.all(np.isfinite(obs["effector_translation"]))
+    assert terminated or truncated
+
+
+def test_unknown_names_list_the_valid_ones():
+    with pytest.raises(KeyError, match="valid tasks: lt-block4-b2R"):
+        registry.get_task("lt-block4-push")
+    spec = registry.get_task("lt-block4-b2b")
+    with pytest.raises(KeyError, match="valid agents: oracle, random"):
+        registry.make_agent("slotdit-xl", spec, None, 0)
