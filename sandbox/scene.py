@@ -43,6 +43,8 @@ class TabletopConfig:
     board: BoardSpec | None = None
     cameras: tuple[CameraSpec, ...] = field(default_factory=tuple)
     max_render_size: tuple[int, int] = (640, 640)  # (height, width) of the offscreen buffer
+    render_slices: int = 16
+    render_stacks: int = 8
 
 
 def tabletop(cfg: TabletopConfig) -> mujoco.MjSpec:
@@ -52,6 +54,10 @@ def tabletop(cfg: TabletopConfig) -> mujoco.MjSpec:
     spec.option.timestep = cfg.timestep_s
     spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
     spec.visual.quality.offsamples = 0
+    # Coarser tessellation of capsules/cylinders: a third less rendering time on llvmpipe at
+    # observation sizes, with no visible faceting at 320 x 180.
+    spec.visual.quality.numslices = cfg.render_slices
+    spec.visual.quality.numstacks = cfg.render_stacks
     spec.visual.global_.offheight = int(cfg.max_render_size[0])
     spec.visual.global_.offwidth = int(cfg.max_render_size[1])
     spec.visual.headlight.ambient = [0.35, 0.35, 0.35]
