@@ -23,7 +23,7 @@ import numpy as np
 
 from tasks.language_table import board
 from tasks.language_table.blocks import footprint_polygon
-from tasks.language_table.path_planning import Circle, GridPlanner, next_waypoint, unit
+from tasks.language_table.path_planning import Circle, GridPlanner, next_waypoint, rotate2, unit
 from tasks.language_table.rewards import SEPARATE_MAGNITUDE
 from tasks.language_table.state import BoardState
 
@@ -39,6 +39,7 @@ PROTECT_MARGIN_M = 0.02
 # behind the block; goals outside (b2abs corners, the top edge) are reached via their radius.
 REACH_MARGIN_M = 0.045
 B2B_STANDOFF_M = 0.03
+B2B_STALL_STEPS = 15
 B2BR_OVERSHOOT_M = 0.02
 
 
@@ -70,11 +71,14 @@ class PushOracle:
         self.env = env.unwrapped
         self.task = self.env.task
         self.seed = seed
-        self._separate_dir: np.ndarray | None = None
         self.planner = GridPlanner((board.X_MIN, board.X_MAX), (board.Y_MIN, board.Y_MAX))
+        self.reset({}, {})
 
     def reset(self, obs: dict[str, Any], info: dict[str, Any]) -> None:
-        self._separate_dir = None
+        """Forget the episode's memory: separate's push direction, b2b's stall detector."""
+        self._separate_dir: np.ndarray | None = None
+        self._gaps: list[float] = []
+        self._swing = 0.0
 
     # -- helpers -----------------------------------------------------------------------------
     def _state(self) -> BoardState:
@@ -108,9 +112,7 @@ class PushOracle:
         if family == "separate_blocks":
             return self._separate_goal(state, block)
         if family == "block2block":
-            # Aim just short of the target block's centre: the blocks touch (< 0.05 apart)
-            # without the start block shoving the target block across the board.
-            return goal_xy + unit(state.xy(block) - goal_xy) * B2B_STANDOFF_M
+            return self._block2block_goal(state, block, goal_xy)
         if family == "block2block_relative_location":
             # Success holds within 0.04 of B + [0.5, 1.1] x offset; aim past the far end so the
             # block path can keep clear of B (diagonal offsets are only 0.057 m long).
@@ -118,6 +120,20 @@ class PushOracle:
             offset = goal_xy - anchor
             return anchor + unit(offset) * (1.1 * float(np.linalg.norm(offset)) + B2BR_OVERSHOOT_M)
         return goal_xy
+
+    def _block2block_goal(self, state: BoardState, block: str, target_xy: np.ndarray) -> np.ndarray:
+        """Aim just short of the target block's centre: the blocks touch (< 0.05 apart) without
+        the start block shoving the target across the board. Two long faces can touch at more
+        than 0.05 (a moon end-on to a cube); when the gap stops closing, swing the approach
+        around the target block so the start block turns and slides to a narrower contact."""
+        gap = float(np.linalg.norm(state.xy(block) - target_xy))
+        self._gaps.append(gap)
+        if (len(self._gaps) > B2B_STALL_STEPS and gap < 0.07
+                and self._gaps[-B2B_STALL_STEPS - 1] - gap < 0.002):
+            self._swing = -self._swing if self._swing else np.radians(60.0)
+            self._gaps.clear()
+        away = unit(state.xy(block) - target_xy)
+        return target_xy + rotate2(away, self._swing) * B2B_STANDOFF_M
 
     def _separate_goal(self, state: BoardState, block: str) -> np.ndarray:
         """Push along a free direction until the block is 0.1 m from the group's centroid."""
