@@ -8,6 +8,17 @@ from tasks.language_table.oracle import PushOracle
 from tasks.language_table.path_planning import GridPlanner, next_waypoint, segment_distance
 
 
+def _episode(env, oracle, seed):
+    """One oracle episode to termination; the final info."""
+    obs, info = env.reset(seed=seed)
+    oracle.reset(obs, info)
+    for _ in range(200):
+        obs, _, terminated, truncated, info = env.step(oracle.act(obs))
+        if terminated or truncated:
+            break
+    return info
+
+
 @pytest.mark.parametrize("blocks,family", [
     ("block4", "b2b"), ("block4", "b2bR"), ("block4", "b2R"), ("block4", "b2abs"),
     ("block4", "separate"), ("block4", "point"), ("block8", "b2b"), ("nchoosek", "b2bR"),
@@ -17,12 +28,7 @@ def test_oracle_solves_seeded_episodes(blocks, family):
     oracle = PushOracle(env)
     solved, steps = 0, []
     for seed in range(6):
-        obs, info = env.reset(seed=seed)
-        oracle.reset(obs, info)
-        for _ in range(200):
-            obs, _, terminated, truncated, info = env.step(oracle.act(obs))
-            if terminated or truncated:
-                break
+        info = _episode(env, oracle, seed)
         solved += info["success"]
         steps.append(info["steps"])
     assert solved >= 5, (blocks, family, solved, steps)
@@ -49,12 +55,7 @@ def test_b2bR_oracle_rarely_drags_the_anchor_block():
     oracle = PushOracle(env)
     dragged = 0
     for seed in range(8):
-        obs, info = env.reset(seed=seed)
-        oracle.reset(obs, info)
-        for _ in range(200):
-            obs, _, terminated, truncated, info = env.step(oracle.act(obs))
-            if terminated or truncated:
-                break
+        _episode(env, oracle, seed)
         dragged += env.task.reward.dragged(env.task.board_state(env.data))
     assert dragged <= 1, dragged
 
