@@ -42,3 +42,34 @@ def test_osmesa_is_the_fallback(monkeypatch):
     monkeypatch.setattr(gl_backend, "_osmesa_available", lambda: True)
     assert gl_backend.choose_backend() == "osmesa"
     monkeypatch.setenv("MUJOCO_GL", "egl")  # restore for the rest of the session
+
+
+_FRAME = """
+import hashlib
+import sandbox
+from tasks.language_table.env import make_env
+env = make_env("block4", "b2b")
+obs, _ = env.reset(seed=0)
+print(sandbox.GL_BACKEND, hashlib.sha256(obs["rgb"].tobytes()).hexdigest())
+env.close()
+"""
+
+
+def test_osmesa_fallback_renders_the_same_frame_as_egl():
+    """Both headless backends rasterise with llvmpipe: the frames must be bit-identical."""
+    import pytest
+
+    from sandbox.gl_backend import _osmesa_available
+
+    if not _osmesa_available():
+        pytest.skip("libOSMesa is not installed (apt-get install libosmesa6)")
+    outs = {}
+    for backend in ("egl", "osmesa"):
+        env = {**os.environ, "MUJOCO_GL": backend}
+        env.pop("PYOPENGL_PLATFORM", None)
+        out = subprocess.run([sys.executable, "-c", _FRAME], env=env, capture_output=True,
+                             text=True, check=True)
+        name, digest = out.stdout.split()
+        assert name == backend
+        outs[backend] = digest
+    assert outs["egl"] == outs["osmesa"]
