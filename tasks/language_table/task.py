@@ -128,7 +128,7 @@ class LanguageTableTask(Task):
         lo = np.array([board.X_MIN, board.Y_MIN], np.float32) - 0.1
         hi = np.array([board.X_MAX, board.Y_MAX], np.float32) + 0.1
         block = gym.spaces.Dict({
-            "position": gym.spaces.Box(-np.inf, np.inf, (3,), np.float64),
+            "position": gym.spaces.Box(-10.0, 10.0, (3,), np.float64),  # parked blocks sit near x=5
             "yaw": gym.spaces.Box(-np.pi, np.pi, (), np.float64),
             "color": gym.spaces.Text(16),
             "shape": gym.spaces.Text(16),

@@ -228,3 +228,17 @@ def test_image_is_upright(env):
                     assert a[1] < b[1]
                     checked += 1
     assert checked > 3
+
+
+def test_gymnasium_env_checker_passes():
+    """Gymnasium's own checker: spaces, seeding determinism, render, step API."""
+    import warnings
+
+    from gymnasium.utils.env_checker import check_env
+
+    e = gym.make("LanguageTable-v0", blocks="block4", task="b2b", render_mode="rgb_array",
+                 image_size=(64, 96))
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        check_env(e.unwrapped, skip_render_check=False)
+    assert not [w for w in caught if "infinity" in str(w.message)]
