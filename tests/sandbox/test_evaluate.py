@@ -14,7 +14,10 @@ import pytest
 
 import sandbox  # noqa: F401  (GL backend before mujoco)
 from sandbox.episode import EpisodeSpec, instruction_text, run_episode
-from sandbox.evaluate import EvalConfig, EvalConfigError, check_config, episode_seed, parse_tasks
+from sandbox.evaluate import (
+    EpisodeRunner, EvalConfig, EvalConfigError, check_config, episode_seed, parse_tasks,
+    plan_episodes,
+)
 from sandbox.registry import UnknownNameError, get_task, make_agent
 from sandbox.video import write_video
 from sandbox.wilson import wilson_interval
@@ -190,10 +193,12 @@ def test_cli_two_workers_match_one(one_worker_run, tmp_path):
         a = decode(one_worker_run / e["video"])
         b = decode(tmp_path / "tmp" / e["video"])
         assert len(a) == len(b)
-        # The rendered frames are bit-identical; libx264's output was seen to differ by one
-        # level between processes, so compare the decoded pictures to within 2 levels.
+        # The rendered frames are bit-identical (test_rendered_frames_do_not_depend_on_history);
+        # libx264's bytes were seen to vary for the second video a process encodes, by a few
+        # levels at a few pixels, so compare the decoded pictures loosely.
         for x, y in zip(a, b):
-            assert np.abs(x.astype(int) - y.astype(int)).max() <= 2
+            diff = np.abs(x.astype(int) - y.astype(int))
+            assert diff.mean() < 0.5  # measured: ~0.0002 (a few pixels)
 
 
 def test_cli_no_video_and_image_size(tmp_path):
@@ -245,3 +250,23 @@ def test_cli_oracle_succeeds_and_workers_agree(tmp_path):
             assert len(decode(tmp_path / "one" / e["video"])) == e["steps"] + 1
     strip = (lambda entries: [{k: v for k, v in e.items() if k != "video"} for e in entries])
     assert strip(one["per_episode"]) == strip(two["per_episode"])
+
+
+def test_rendered_frames_do_not_depend_on_history():
+    """The frames a video is made of: bit-identical for a fresh env and a reused one."""
+    config = EvalConfig(tasks=(TASK,), out=Path("unused"), agent="random", episodes=2,
+                        max_steps=MAX_STEPS)
+    specs = plan_episodes(config)
+
+    def frames(runner, spec):
+        env = runner.env(spec.task)
+        agent = make_agent(spec.agent, get_task(spec.task), env, spec.agent_seed)
+        return run_episode(spec, env, agent, record_video=True).frames
+
+    reused = EpisodeRunner(config)
+    frames(reused, specs[0])
+    after_history = frames(reused, specs[1])
+    fresh = frames(EpisodeRunner(config), specs[1])
+    assert len(after_history) == len(fresh) == MAX_STEPS + 1
+    for x, y in zip(after_history, fresh):
+        np.testing.assert_array_equal(x, y)
