@@ -106,7 +106,7 @@ class LanguageTableTask(Task):
                 self._place(data, b, xy, yaw)
             mujoco.mj_forward(model, data)
             state = self.board_state(data)
-            if self.reward.reset(state, rng) and not self.reward.success(state):
+            if self.reward.reset(state, rng):  # False on FAILURE or an already-solved start
                 break
         else:
             raise LayoutError(f"{self.name}: no valid layout in {MAX_LAYOUT_TRIES} tries")
