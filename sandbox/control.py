@@ -181,7 +181,9 @@ class PlanarPushController:
             raise ValueError(f"action must be finite, got {a.tolist()}")
         return np.clip(a, self.action_space.low, self.action_space.high)
 
-    def step(self, model: mujoco.MjModel, data: mujoco.MjData, action) -> None:
+    def step(self, model: mujoco.MjModel, data: mujoco.MjData, action,
+             on_frame=None) -> None:
+        """One 10 Hz step (one video frame per step: the env takes it after the step)."""
         delta = self.validate(action)
         self.target_xy = self.workspace.clip(self.target_xy + delta)
         start = data.ctrl[self.arm.actuator_ids].copy()

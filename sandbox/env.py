@@ -64,6 +64,8 @@ class TabletopEnv(gym.Env):
         self._renderers: dict[tuple[int, int], Renderer] = {}
         self._rng: np.random.Generator | None = None
         self.elapsed_steps = 0
+        self.record_frames = False  # set True to collect every frame of long motions
+        self._frames: list[np.ndarray] = []
 
     # -- rendering -------------------------------------------------------------------------
     def renderer(self, size: tuple[int, int]) -> Renderer:
@@ -75,6 +77,20 @@ class TabletopEnv(gym.Env):
         if self.render_mode != "rgb_array":
             return None
         return self.renderer(self.render_size).rgb(self.data, self.camera)
+
+    def take_frames(self) -> list[np.ndarray]:
+        """Frames recorded since the last call (with ``record_frames`` and ``rgb_array``): the
+        frame after reset, then for each step any frames its motion produced and the frame
+        after it."""
+        frames, self._frames = self._frames, []
+        return frames
+
+    def _record(self) -> None:
+        self._frames.append(self.render())
+
+    @property
+    def _recording(self) -> bool:
+        return self.record_frames and self.render_mode == "rgb_array"
 
     def segmentation(self, size: tuple[int, int] | None = None,
                      camera: str | None = None) -> tuple[np.ndarray, list[str]]:
@@ -104,16 +120,25 @@ class TabletopEnv(gym.Env):
         mujoco.mj_resetData(self.model, self.data)
         self.task.reset(self.model, self.data, self._rng)
         self.elapsed_steps = 0
+        self._frames = []
+        if self._recording:
+            self._record()
         return self._observation(), self._info(self.task.success(self.model, self.data))
 
     def step(self, action):
         if self._rng is None:
             raise RuntimeError("call reset() before step()")
-        self.controller.step(self.model, self.data, action)
+        self.controller.step(self.model, self.data, action,
+                             on_frame=self._record if self._recording else None)
         self.elapsed_steps += 1
+        if self._recording:
+            self._record()
         success = self.task.success(self.model, self.data)
-        truncated = (not success) and self.elapsed_steps >= self.max_episode_steps
-        return self._observation(), float(success), success, truncated, self._info(success)
+        reward = self.task.step_reward(self.model, self.data)
+        limit = self.task.step_limit()
+        limit = self.max_episode_steps if limit is None else min(limit, self.max_episode_steps)
+        truncated = (not success) and self.elapsed_steps >= limit
+        return self._observation(), reward, success, truncated, self._info(success)
 
     def close(self) -> None:
         for r in self._renderers.values():

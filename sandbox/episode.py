@@ -99,11 +99,16 @@ def run_episode(spec: EpisodeSpec, env: "gym.Env", agent: "Agent",
     With ``record_video`` the env must have ``render_mode="rgb_array"``.
     """
     start = time.perf_counter()
+    if record_video:
+        if getattr(env, "render_mode", None) != "rgb_array":
+            raise ValueError("record_video needs an env built with render_mode='rgb_array'")
+        if hasattr(env.unwrapped, "record_frames"):
+            env.unwrapped.record_frames = True
     obs, info = env.reset(seed=spec.seed)
     instruction = instruction_text(obs.get("instruction", info.get("instruction")))
     frames: list[np.ndarray] | None = None
     if record_video:
-        frames = [_frame(env)]
+        frames = _frames(env)
     agent.reset(obs, info)
     steps, sum_reward, max_reward = 0, 0.0, 0.0
     terminated = truncated = False
@@ -114,7 +119,7 @@ def run_episode(spec: EpisodeSpec, env: "gym.Env", agent: "Agent",
         sum_reward += float(reward)
         max_reward = float(reward) if steps == 1 else max(max_reward, float(reward))
         if frames is not None:
-            frames.append(_frame(env))
+            frames.extend(_frames(env))
     return EpisodeResult(
         spec=spec,
         instruction=instruction,
@@ -127,8 +132,11 @@ def run_episode(spec: EpisodeSpec, env: "gym.Env", agent: "Agent",
     )
 
 
-def _frame(env: "gym.Env") -> np.ndarray:
-    frame = env.render()
-    if frame is None:
+def _frames(env: "gym.Env") -> list[np.ndarray]:
+    """The frames since the last call: all the env recorded (a long motion records several),
+    or one ``render()`` for envs that do not record."""
+    take = getattr(env.unwrapped, "take_frames", None)
+    frames = take() if take is not None else [env.render()]
+    if any(f is None for f in frames):
         raise ValueError("record_video needs an env built with render_mode='rgb_array'")
-    return np.asarray(frame, dtype=np.uint8).copy()
+    return [np.asarray(f, dtype=np.uint8).copy() for f in frames]

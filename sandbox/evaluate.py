@@ -46,7 +46,8 @@ WORKER_ENV = {"LP_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
 
 SEED_DERIVATION = (
     "numpy SeedSequence([base_seed, *sha256(task)[:8] as 2 little-endian uint32, episode])"
-    ".generate_state(1, uint32)[0]"
+    ".generate_state(1, uint32)[0], unless the task has its own scheme (TaskSpec.episode_seed, "
+    "e.g. CLIPort's train 2i / val 2i+1 / test 10001+2i with i = base_seed + episode)"
 )
 VERSIONED_PACKAGES = ("mujoco", "mink", "numpy", "gymnasium", "av", "slotdit-sandbox")
 
@@ -87,10 +88,18 @@ def episode_seed(base_seed: int, task: str, episode: int) -> int:
     return int(seq.generate_state(1, np.uint32)[0])
 
 
+def task_episode_seed(base_seed: int, task: str, episode: int) -> int:
+    """The task's own seed scheme if it has one, else ``episode_seed``."""
+    scheme = get_task(task).episode_seed
+    if scheme is None:
+        return episode_seed(base_seed, task, episode)
+    return int(scheme(base_seed, episode))
+
+
 def plan_episodes(config: EvalConfig) -> list[EpisodeSpec]:
     """Episodes 0..N-1 of every task, in task order."""
     return [
-        EpisodeSpec(task=task, agent=config.agent, seed=episode_seed(config.seed, task, ep),
+        EpisodeSpec(task=task, agent=config.agent, seed=task_episode_seed(config.seed, task, ep),
                     max_steps=config.max_steps, episode=ep)
         for task in config.tasks for ep in range(config.episodes)
     ]

@@ -41,6 +41,9 @@ class TaskSpec:
     make_oracle: AgentFactory | None = None
     description: str = ""
     tags: tuple[str, ...] = field(default_factory=tuple)
+    episode_seed: Callable[[int, int], int] | None = None
+    """``f(base_seed, episode) -> seed`` for tasks with their own seed scheme (CLIPort's
+    train-even / val-odd / test-odd+10000); None uses the evaluator's hashed seeds."""
 
 
 class UnknownNameError(KeyError):

@@ -8,19 +8,24 @@ controller from ``sandbox.control`` that turns the agent's end-effector targets 
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from typing import Any, Protocol
+from typing import Any, Callable, Protocol
 
 import gymnasium as gym
 import mujoco
 import numpy as np
 
 
+FrameHook = Callable[[], None]
+"""Called by a controller during a long motion whenever a video frame is due."""
+
+
 class Controller(Protocol):
     """Turns one agent action (an end-effector target) into joint commands and physics."""
 
-    action_space: gym.spaces.Box
+    action_space: gym.spaces.Space
 
-    def step(self, model: mujoco.MjModel, data: mujoco.MjData, action: Any) -> None: ...
+    def step(self, model: mujoco.MjModel, data: mujoco.MjData, action: Any,
+             on_frame: FrameHook | None = None) -> None: ...
 
 
 class Task(ABC):
@@ -63,3 +68,11 @@ class Task(ABC):
     def info(self) -> dict[str, Any]:
         """JSON-serialisable facts about the current episode (targets, chosen blocks)."""
         return {}
+
+    def step_reward(self, model: mujoco.MjModel, data: mujoco.MjData) -> float:
+        """This step's reward; sparse success by default (tasks with partial credit override)."""
+        return float(self.success(model, data))
+
+    def step_limit(self) -> int | None:
+        """An episode-specific step limit (CLIPort: n_blocks + 1), or None."""
+        return None
