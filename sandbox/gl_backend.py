@@ -34,7 +34,6 @@ def _egl_available() -> bool:
     display_ptr = get_proc(b"eglGetPlatformDisplayEXT")
     egl.eglInitialize.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p]
     egl.eglInitialize.restype = ctypes.c_uint
-    egl.eglTerminate.argtypes = [ctypes.c_void_p]
     if not query_ptr or not display_ptr:
         return False
     query = ctypes.CFUNCTYPE(
@@ -53,10 +52,9 @@ def _egl_available() -> bool:
     display = get_display(_EGL_PLATFORM_DEVICE_EXT, devices[index], None)
     if not display:
         return False
-    ok = bool(egl.eglInitialize(display, None, None))
-    if ok:
-        egl.eglTerminate(display)
-    return ok
+    # No eglTerminate: a device display is one per process, shared with MuJoCo's own EGL
+    # context, and terminating it would invalidate every renderer already made.
+    return bool(egl.eglInitialize(display, None, None))
 
 
 def _osmesa_available() -> bool:

@@ -73,3 +73,19 @@ def test_osmesa_fallback_renders_the_same_frame_as_egl():
         assert name == backend
         outs[backend] = digest
     assert outs["egl"] == outs["osmesa"]
+
+
+def test_probing_egl_does_not_break_live_renderers():
+    """The probe shares the process's EGL display with MuJoCo: it must never terminate it."""
+    from sandbox.gl_backend import _egl_available
+    from tasks.language_table.env import make_env
+
+    if os.environ.get("MUJOCO_GL") != "egl":
+        return
+    env = make_env("block4", "b2b", image_size=(32, 32))
+    first, _ = env.reset(seed=0)
+    _egl_available()
+    again, _ = env.reset(seed=0)  # the existing context still renders
+    other = make_env("block4", "b2b", image_size=(32, 32))  # and new ones can be made
+    third, _ = other.reset(seed=0)
+    assert (first["rgb"] == again["rgb"]).all() and (first["rgb"] == third["rgb"]).all()
