@@ -5,7 +5,7 @@ VPY    := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 export MUJOCO_GL ?= egl
 
-.PHONY: setup demo test bench oracle-table clean
+.PHONY: setup demo test bench oracle-table cliport-table cliport-bench clean
 
 $(STAMP): pyproject.toml
 	test -x $(VPY) || $(PY) -m venv $(VENV)
@@ -32,6 +32,14 @@ bench: $(STAMP)
 oracle-table: $(STAMP)
 	$(VPY) -m sandbox eval --task $$(cat bench/oracle_tasks.txt) --agent oracle --episodes 200 \
 	  --seed 0 --workers 2 --no-video --image-size none --out runs/oracle-200
+
+# The README's CLIPort oracle table: 200 seeded test episodes of every colour variant.
+cliport-table: $(STAMP)
+	$(VPY) -m sandbox eval --task cliport-seen,cliport-unseen,cliport-full --agent oracle \
+	  --episodes 200 --seed 0 --workers 2 --no-video --image-size none --out runs/cliport-200
+
+cliport-bench: $(STAMP)
+	$(VPY) bench/cliport_speed.py
 
 clean:
 	rm -rf runs .pytest_cache

@@ -12,9 +12,9 @@ import sys
 from pathlib import Path
 from typing import Sequence
 
+from sandbox.evaluate import TASK_DEFAULT
 from sandbox.registry import UnknownNameError
 
-DEFAULT_IMAGE_SIZE = (180, 320)
 
 
 def _positive_int(text: str) -> int:
@@ -37,10 +37,12 @@ def _non_negative_int(text: str) -> int:
     return value
 
 
-def _image_size(text: str) -> tuple[int, int] | None:
-    """``HxW`` (e.g. 180x320), or ``none`` for no observation image."""
+def _image_size(text: str) -> tuple[int, int] | str | None:
+    """``HxW`` (e.g. 180x320), ``none`` for no observation image, ``default`` for the task's."""
     if text.strip().lower() == "none":
         return None
+    if text.strip().lower() == TASK_DEFAULT:
+        return TASK_DEFAULT
     parts = text.lower().split("x")
     try:
         h, w = (int(p) for p in parts)
@@ -74,9 +76,10 @@ def build_parser() -> argparse.ArgumentParser:
                     help="worker processes (spawned; default: 1 = this process)")
     ev.add_argument("--max-steps", type=_positive_int, default=200,
                     help="step budget per episode (default: 200)")
-    ev.add_argument("--image-size", type=_image_size, default=DEFAULT_IMAGE_SIZE, metavar="HxW",
-                    help="observation image size, also the video size (default: 180x320); "
-                    "'none' leaves the image out of observations")
+    ev.add_argument("--image-size", type=_image_size, default=TASK_DEFAULT, metavar="HxW",
+                    help="observation image size, also the video size (default: the task's "
+                    "own, 180x320 for LanguageTable, 336x336 for CLIPort); 'none' leaves the "
+                    "image out of observations")
     ev.add_argument("--no-video", action="store_true", help="do not write episode videos")
     ev.add_argument("--caption", action="store_true",
                     help="add the instruction as a caption band under the videos")

@@ -78,6 +78,11 @@ class TabletopEnv(gym.Env):
             return None
         return self.renderer(self.render_size).rgb(self.data, self.camera)
 
+    @property
+    def video_fps(self) -> float:
+        """Frames per second of simulated time in recorded videos (real-time playback)."""
+        return float(getattr(self.controller, "frame_hz", None) or self.task.control_hz)
+
     def take_frames(self) -> list[np.ndarray]:
         """Frames recorded since the last call (with ``record_frames`` and ``rgb_array``): the
         frame after reset, then for each step any frames its motion produced and the frame

@@ -44,6 +44,7 @@ from sandbox.wilson import wilson_interval
 WORKER_ENV = {"LP_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
 """Set in spawned workers' environment (unless already set): one llvmpipe / OpenMP thread."""
 
+TASK_DEFAULT = "default"
 SEED_DERIVATION = (
     "numpy SeedSequence([base_seed, *sha256(task)[:8] as 2 little-endian uint32, episode])"
     ".generate_state(1, uint32)[0], unless the task has its own scheme (TaskSpec.episode_seed, "
@@ -69,7 +70,7 @@ class EvalConfig:
     seed: int = 0
     workers: int = 1
     max_steps: int = 200
-    image_size: tuple[int, int] | None = (180, 320)
+    image_size: tuple[int, int] | str | None = "default"  # TASK_DEFAULT: the task's own size
     video: bool = True
     caption: bool = False
     progress: bool = True
@@ -122,7 +123,7 @@ def check_config(config: EvalConfig) -> None:
             raise EvalConfigError(f"{name} must be positive, got {value}")
     if config.seed < 0:
         raise EvalConfigError(f"seed must be non-negative, got {config.seed}")
-    if config.image_size is not None and (
+    if config.image_size not in (None, TASK_DEFAULT) and (
         len(config.image_size) != 2 or min(config.image_size) <= 0
     ):
         raise EvalConfigError(f"image size must be two positive ints, got {config.image_size}")
@@ -154,9 +155,10 @@ class EpisodeRunner:
     def env(self, task: str):
         if task not in self._envs:
             size = self.config.image_size
+            sizes = {} if size == TASK_DEFAULT else {"image_size": size, "render_size": size}
             self._envs[task] = get_task(task).make_env(
                 render_mode="rgb_array" if self.config.video else None,
-                image_size=size, render_size=size, max_episode_steps=self.config.max_steps,
+                max_episode_steps=self.config.max_steps, **sizes,
             )
         return self._envs[task]
 
@@ -175,7 +177,8 @@ class EpisodeRunner:
         if self.config.video:
             name = video_name(spec.task, spec.episode, result.success)
             out = Path(self.config.out)
-            write_video(out / name, result.frames, fps=DEFAULT_FPS,
+            write_video(out / name, result.frames, fps=getattr(env.unwrapped, "video_fps",
+                                                                DEFAULT_FPS),
                         caption=result.instruction if self.config.caption else None)
             stale = out / video_name(spec.task, spec.episode, not result.success)
             stale.unlink(missing_ok=True)  # from an earlier run into the same folder
@@ -322,10 +325,10 @@ def run_metadata(config: EvalConfig, date: str, eval_s: float) -> dict[str, Any]
         "seed_derivation": SEED_DERIVATION,
         "agent_seed_derivation": "SeedSequence([seed, 1]).generate_state(1, uint32)[0]",
         "max_steps": config.max_steps,
-        "image_size": list(config.image_size) if config.image_size else None,
-        "video": ({"fps": DEFAULT_FPS, "codec": CODEC, "pix_fmt": PIX_FMT,
-                   "size": list(config.image_size or (180, 320)), "caption": config.caption}
-                  if config.video else None),
+        "image_size": (config.image_size if config.image_size in (None, TASK_DEFAULT)
+                       else list(config.image_size)),
+        "video": ({"fps": "task's frame rate (LanguageTable 10, CLIPort 20)", "codec": CODEC,
+                   "pix_fmt": PIX_FMT, "caption": config.caption} if config.video else None),
         "workers": min(config.workers, len(config.tasks) * config.episodes),
         "gl_backend": sandbox.GL_BACKEND,
         "date": date,
@@ -348,7 +351,7 @@ def results_markdown(results: dict[str, Any]) -> str:
         "",
         f"- tasks: {len(meta['tasks'])}, episodes per task: {meta['episodes_per_task']}, "
         f"base seed: {meta['base_seed']}, max steps: {meta['max_steps']}",
-        f"- image size: {'x'.join(map(str, size)) if size else 'none'}, "
+        f"- image size: {size if isinstance(size, str) else 'x'.join(map(str, size)) if size else 'none'}, "
         f"GL backend: {meta['gl_backend']}, workers: {meta['workers']}",
         f"- date: {meta['date']}, wall time: {meta['eval_s']:.1f} s, versions: "
         + ", ".join(f"{k} {v}" for k, v in meta["versions"].items() if v),

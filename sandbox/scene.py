@@ -45,6 +45,8 @@ class TabletopConfig:
     max_render_size: tuple[int, int] = (640, 640)  # (height, width) of the offscreen buffer
     render_slices: int = 16
     render_stacks: int = 8
+    floor_rgb: tuple[tuple[float, float, float], tuple[float, float, float]] = (
+        (0.15, 0.2, 0.6), (0.9, 0.9, 0.9))  # checker colours (PyBullet's plane look)
 
 
 def tabletop(cfg: TabletopConfig) -> mujoco.MjSpec:
@@ -67,8 +69,8 @@ def tabletop(cfg: TabletopConfig) -> mujoco.MjSpec:
     tex.name = "floor_checker"
     tex.type = mujoco.mjtTexture.mjTEXTURE_2D
     tex.builtin = mujoco.mjtBuiltin.mjBUILTIN_CHECKER
-    tex.rgb1 = [0.15, 0.2, 0.6]
-    tex.rgb2 = [0.9, 0.9, 0.9]
+    tex.rgb1 = list(cfg.floor_rgb[0])
+    tex.rgb2 = list(cfg.floor_rgb[1])
     tex.width = tex.height = 512
     mat = spec.add_material()
     mat.name = "floor"

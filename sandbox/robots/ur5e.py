@@ -120,7 +120,7 @@ def add_suction(parent: mujoco.MjsBody, flange_pos, flange_quat, cfg: SuctionCon
     g.friction = [cfg.cup_friction, 0.005, 0.0001]
     g.condim = 3
     g.rgba = list(cfg.cup_rgba)
-    g.contype = g.conaffinity = 1
+    g.contype, g.conaffinity = 1, 3  # bit 2: objects' secondary geoms (e.g. bowl walls)
     g.group = 2
     tip = cup.add_site()
     tip.name = TIP_SITE

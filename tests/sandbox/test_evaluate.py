@@ -158,7 +158,7 @@ def test_cli_eval_writes_results_videos_table_and_plot(one_worker_run):
     results = json.loads((out / "results.json").read_text())
     meta = results["metadata"]
     assert meta["agent"] == "random" and meta["tasks"] == [TASK] and meta["base_seed"] == 0
-    assert meta["gl_backend"] == sandbox.GL_BACKEND and meta["image_size"] == [180, 320]
+    assert meta["gl_backend"] == sandbox.GL_BACKEND and meta["image_size"] == "default"
     assert meta["versions"]["mujoco"] and meta["versions"]["mink"] and meta["date"]
     assert meta["command"].startswith("sandbox eval --task lt-block4-b2b")
     episodes = results["per_episode"]

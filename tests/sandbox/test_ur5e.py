@@ -68,7 +68,7 @@ def test_the_flange_site_points_out_of_the_flange():
     out = data.site_xmat[flange].reshape(3, 3)[:, 2]
     np.testing.assert_allclose(data.site_xpos[tip], data.site_xpos[flange] + 0.12 * out, atol=1e-9)
     cup = model.geom("suction_cup")
-    assert cup.contype[0] == 1 and cup.conaffinity[0] == 1 and cup.friction[0] == 1.0
+    assert cup.contype[0] == 1 and cup.conaffinity[0] == 3 and cup.friction[0] == 1.0
     # Only the cup collides; the arm and the rest of the tool are visual only.
     colliding = [model.geom(i).name for i in range(model.ngeom)
                  if model.geom_contype[i] or model.geom_conaffinity[i]]

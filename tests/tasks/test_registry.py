@@ -43,7 +43,7 @@ def test_every_task_runs(name):
 
 
 def test_unknown_names_list_the_valid_ones():
-    with pytest.raises(KeyError, match="valid tasks: lt-block4-b2R"):
+    with pytest.raises(KeyError, match="valid tasks: cliport-full, .*lt-block4-b2R"):
         registry.get_task("lt-block4-push")
     spec = registry.get_task("lt-block4-b2b")
     with pytest.raises(KeyError, match="valid agents: oracle, random"):
