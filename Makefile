@@ -18,7 +18,7 @@ setup: $(STAMP)
 
 # A headless oracle evaluation batch: videos, results.json, a results table and a bar chart.
 demo: $(STAMP)
-	$(VPY) -m sandbox eval --task lt-block4-b2b,lt-block8-b2bR,lt-block8-separate,lt-nchoosek-test-b2R \
+	$(VPY) -m sandbox eval --task lt-block4-b2b,lt-block8-b2bR,lt-block8-separate,lt-nchoosek-test-b2R,cliport-unseen \
 	  --agent oracle --episodes 6 --seed 0 --workers 2 --caption --out runs/demo
 	@cat runs/demo/results.md
 
