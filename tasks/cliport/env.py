@@ -11,10 +11,14 @@ IMAGE_SIZE = (336, 336)  # the paper's CLIPort frames
 def make_env(variant: str = "seen", split: str = "test", render_mode: str | None = None,
              image_size: tuple[int, int] | None = IMAGE_SIZE,
              render_size: tuple[int, int] | None = None, camera: str | None = None,
-             max_episode_steps: int = MAX_BLOCKS + 1) -> TabletopEnv:
-    """Each episode also stops after its own n_blocks + 1 steps (the original's limit)."""
+             max_episode_steps: int = MAX_BLOCKS + 1, place_yaw: bool = False) -> TabletopEnv:
+    """Each episode also stops after its own n_blocks + 1 steps (the original's limit).
+
+    ``place_yaw=True`` makes the action 7-D: pick xyz, place xyz, place yaw (radians).
+    """
     return TabletopEnv(
-        PutBlockInBowlTask(variant=variant, split=split), render_mode=render_mode,
+        PutBlockInBowlTask(variant=variant, split=split, place_yaw=place_yaw),
+        render_mode=render_mode,
         image_size=image_size, render_size=render_size, camera=camera,
         max_episode_steps=max_episode_steps,
     )

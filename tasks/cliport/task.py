@@ -59,12 +59,14 @@ class PutBlockInBowlTask(Task):
     camera = FRONT_CAMERA.name
     control_hz = 1.0  # one pick-and-place per step; videos get their frames from the motion
 
-    def __init__(self, variant: str = "seen", split: str = "train") -> None:
+    def __init__(self, variant: str = "seen", split: str = "train",
+                 place_yaw: bool = False) -> None:
+        """``place_yaw`` adds a 7th action value: the tool's yaw for the place."""
         if variant not in colors.VARIANTS:
             raise ValueError(f"unknown variant {variant!r}; valid: {', '.join(colors.VARIANTS)}")
         if split not in colors.SPLITS:
             raise ValueError(f"unknown split {split!r}; valid: {', '.join(colors.SPLITS)}")
-        self.variant, self.split = variant, split
+        self.variant, self.split, self.place_yaw = variant, split, place_yaw
         self.name = f"cliport-{variant}-{split}"
         self.robot = ur5e()
         self.target_bowls = tuple(f"bowl_target_{i}" for i in range(MAX_BOWLS))
@@ -100,7 +102,7 @@ class PutBlockInBowlTask(Task):
                                self.robot.scene_name("suction_cup"), self.free_objects)
         self.controller = PickPlaceController(
             self.robot, model, self.suction, TOOL_DOWN_QUAT, list(self.free_objects),
-            PickPlaceConfig(),
+            PickPlaceConfig(place_yaw=self.place_yaw),
         )
         names = self.target_bowls + self.free_objects
         self._body = {n: model.body(n).id for n in names}

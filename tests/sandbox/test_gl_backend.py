@@ -38,10 +38,13 @@ def test_osmesa_is_the_fallback(monkeypatch):
     from sandbox import gl_backend
 
     monkeypatch.delenv("MUJOCO_GL", raising=False)
+    monkeypatch.delenv("PYOPENGL_PLATFORM", raising=False)  # choose_backend sets both
     monkeypatch.setattr(gl_backend, "_egl_available", lambda: False)
     monkeypatch.setattr(gl_backend, "_osmesa_available", lambda: True)
     assert gl_backend.choose_backend() == "osmesa"
-    monkeypatch.setenv("MUJOCO_GL", "egl")  # restore for the rest of the session
+    # Register both for restoring: monkeypatch undoes in reverse, ending at the old values.
+    monkeypatch.setenv("MUJOCO_GL", "osmesa")
+    monkeypatch.setenv("PYOPENGL_PLATFORM", "osmesa")
 
 
 _FRAME = """

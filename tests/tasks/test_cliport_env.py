@@ -138,3 +138,42 @@ def test_gym_make_and_colour_split():
     for seed in range(5):
         _, info = e.reset(seed=seed)
         assert info["block_color"] in EVAL_COLORS and info["bowl_color"] in EVAL_COLORS
+
+
+def test_place_yaw_turns_the_block():
+    e = make_env("seen", "test", image_size=None, place_yaw=True)
+    assert e.action_space.shape == (7,)
+    obs, info = e.reset(seed=10001)
+    before = {n: float(s["yaw"]) for n, s in obs["state"].items()}
+    action = PutBlockInBowlOracle(e).act(obs)
+    obs, _, _, _, info = e.step(np.concatenate([action, [np.pi / 4]]))
+    name = info["grasped"]
+    assert name is not None and info["placed"]
+    turned = float(obs["state"][name]["yaw"]) - before[name]
+    # The tool turned by pi/4 while holding the cube (4-fold symmetric: compare modulo pi/2).
+    error = (turned - np.pi / 4 + np.pi / 4) % (np.pi / 2) - np.pi / 4
+    assert abs(error) < 0.15, turned
+
+
+def test_cli_runs_cliport_episodes(tmp_path):
+    import json
+    import subprocess
+    import sys
+
+    import av
+
+    out = subprocess.run([sys.executable, "-m", "sandbox", "eval", "--task", "cliport-unseen",
+                    "--agent", "oracle", "--episodes", "2", "--seed", "0", "--out", "o",
+                    "--no-progress"], cwd=tmp_path, capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr[-2000:]
+    results = json.loads((tmp_path / "o" / "results.json").read_text())
+    episodes = results["per_episode"]
+    assert [e["seed"] for e in episodes] == [10001, 10003]  # the original's test seeds
+    assert all(e["success"] for e in episodes)
+    for e in episodes:
+        with av.open(str(tmp_path / "o" / e["video"])) as c:
+            stream = c.streams.video[0]
+            n = sum(1 for _ in c.decode(video=0))
+            assert (stream.width, stream.height) == (336, 336) and int(stream.average_rate) == 20
+        assert n > 20
+    assert (tmp_path / "o" / "results.md").exists() and (tmp_path / "o" / "success.png").exists()
