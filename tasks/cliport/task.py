@@ -21,6 +21,7 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
+from sandbox.parking import Parking
 from sandbox.primitives import PickPlaceConfig, PickPlaceController
 from sandbox.robots.ur5e import TOOL_DOWN_QUAT, ur5e
 from sandbox.scene import BoardSpec, CameraSpec, TabletopConfig, attach_robot, tabletop
@@ -104,11 +105,8 @@ class PutBlockInBowlTask(Task):
             self.robot, model, self.suction, TOOL_DOWN_QUAT, list(self.free_objects),
             PickPlaceConfig(place_yaw=self.place_yaw),
         )
-        names = self.target_bowls + self.free_objects
-        self._body = {n: model.body(n).id for n in names}
-        self._geoms = {n: np.flatnonzero(model.geom_bodyid == self._body[n]) for n in names}
-        self._contype = {n: model.geom_contype[g].copy() for n, g in self._geoms.items()}
-        self._conaff = {n: model.geom_conaffinity[g].copy() for n, g in self._geoms.items()}
+        self.parking = Parking(model, self.target_bowls + self.free_objects)
+        self._body, self._geoms = self.parking.body, self.parking.geoms
         self._qadr = {n: model.joint(n).qposadr[0] for n in self.free_objects}
         self._vadr = {n: model.joint(n).dofadr[0] for n in self.free_objects}
         return self.controller
@@ -131,13 +129,10 @@ class PutBlockInBowlTask(Task):
         parked = 0
         for name in self.target_bowls + self.free_objects:
             on = name in placed
-            g = self._geoms[name]
-            model.geom_contype[g] = self._contype[name] if on else 0
-            model.geom_conaffinity[g] = self._conaff[name] if on else 0
-            model.body_gravcomp[self._body[name]] = 0.0 if on else 1.0
+            self.parking.set_in_play(model, name, on)
             if on:
                 color, xy, yaw = placed[name]
-                model.geom_rgba[g, :3] = colors.COLORS[color]
+                model.geom_rgba[self._geoms[name], :3] = colors.COLORS[color]
                 self._pose(model, data, name, xy, yaw)
             else:
                 self._pose(model, data, name, (PARK_XY[0] + 0.2 * parked, PARK_XY[1]), 0.0,

@@ -20,6 +20,7 @@ import mujoco
 import numpy as np
 
 from sandbox.control import PlanarPushController, PlanarWorkspace
+from sandbox.parking import Parking
 from sandbox.robots.xarm6 import TOOL_DOWN_QUAT, xarm6
 from sandbox.task import Task
 from tasks.language_table import board
@@ -81,8 +82,7 @@ class LanguageTableTask(Task):
         self._vadr = {b: model.joint(f"block_{b}").dofadr[0] for b in self.scene_blocks}
         self._body = {b: model.body(f"block_{b}").id for b in self.scene_blocks}
         self._geom = {b: model.geom(f"block_{b}").id for b in self.scene_blocks}
-        self._contype = {b: int(model.geom_contype[g]) for b, g in self._geom.items()}
-        self._conaffinity = {b: int(model.geom_conaffinity[g]) for b, g in self._geom.items()}
+        self.parking = Parking(model, [f"block_{b}" for b in self.scene_blocks])
         return self.controller
 
     @property
@@ -184,11 +184,8 @@ class LanguageTableTask(Task):
         """Blocks not on the table float, collision-free, in a row far off the board."""
         parked = 0
         for b in self.scene_blocks:
-            g, body = self._geom[b], self._body[b]
             active = b in self.on_table
-            model.geom_contype[g] = self._contype[b] if active else 0
-            model.geom_conaffinity[g] = self._conaffinity[b] if active else 0
-            model.body_gravcomp[body] = 0.0 if active else 1.0
+            self.parking.set_in_play(model, f"block_{b}", active)
             if not active:
                 xy = np.array([PARK_XY[0] + 0.1 * parked, PARK_XY[1]])
                 self._place(data, b, xy, 0.0, z=BLOCK_HEIGHT_M)
