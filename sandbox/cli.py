@@ -57,7 +57,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="sandbox", description="MuJoCo tabletop sandbox: list tasks and agents, evaluate."
     )
-    sub = parser.add_subparsers(dest="command", required=True, metavar="{list,eval}")
+    sub = parser.add_subparsers(dest="command", required=True,
+                                metavar="{list,eval,generate,dataset}")
     sub.add_parser("list", help="print the registered tasks and agents")
 
     ev = sub.add_parser(
@@ -84,7 +85,84 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--caption", action="store_true",
                     help="add the instruction as a caption band under the videos")
     ev.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+
+    gen = sub.add_parser(
+        "generate", help="generate a dataset of successful oracle episodes (LeRobot v3.0)",
+        description="Roll out the task's scripted oracle and keep successful episodes, in "
+        "shards that survive interruption: run the same command again to continue.",
+    )
+    gen.add_argument("--task", required=True, help="task name (see `sandbox list`)")
+    gen.add_argument("--episodes", type=_positive_int, required=True,
+                     help="successful episodes to keep")
+    gen.add_argument("--split", default="train", choices=("train", "val", "test"),
+                     help="seed stream (and CLIPort colour split); default train")
+    gen.add_argument("--out", type=Path, required=True, help="dataset folder")
+    gen.add_argument("--image-size", type=_square_or_hw, default=(224, 224), metavar="N|HxW",
+                     help="camera frame size (default 224 = 224x224)")
+    gen.add_argument("--seed", type=_non_negative_int, default=0, help="base seed (default 0)")
+    gen.add_argument("--workers", type=_positive_int, default=1, help="local worker processes")
+    gen.add_argument("--ray", default=None, metavar="ADDRESS",
+                     help="run shards as Ray tasks: 'auto', an address, or 'local'")
+    gen.add_argument("--shard-attempts", type=_positive_int, default=25,
+                     help="episodes attempted per shard (the unit of resumption)")
+    gen.add_argument("--max-steps", type=_positive_int, default=200)
+    gen.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+
+    ds = sub.add_parser("dataset", help="inspect a generated dataset")
+    ds_sub = ds.add_subparsers(dest="dataset_command", required=True, metavar="{info,show}")
+    info = ds_sub.add_parser("info", help="counts, tasks, instruction histogram, sizes")
+    info.add_argument("path", type=Path)
+    show = ds_sub.add_parser("show", help="an episode as mp4 and a contact sheet with masks")
+    show.add_argument("path", type=Path)
+    show.add_argument("--episode", type=_non_negative_int, default=0)
+    show.add_argument("--out", type=Path, default=None,
+                      help="output folder (default: PATH/inspect)")
     return parser
+
+
+def _square_or_hw(text: str) -> tuple[int, int]:
+    """``224`` (square) or ``HxW``."""
+    if "x" not in text.lower():
+        n = _positive_int(text)
+        return (n, n)
+    size = _image_size(text)
+    if not isinstance(size, tuple):
+        raise argparse.ArgumentTypeError(f"expected N or HxW, got {text!r}")
+    return size
+
+
+def _generate(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
+    from sandbox.dataset.generator import GenerateConfig, generate
+
+    try:
+        config = GenerateConfig(
+            task=args.task, out=args.out, episodes=args.episodes, split=args.split,
+            seed=args.seed, image_size=args.image_size, workers=args.workers, ray=args.ray,
+            shard_attempts=args.shard_attempts, max_steps=args.max_steps,
+            progress=not args.no_progress,
+        )
+        info = generate(config)
+    except (UnknownNameError, ValueError) as e:
+        parser.exit(2, f"sandbox generate: error: {e}\n")
+    report = info["_report"]
+    print(f"{report['kept']} episodes ({info['total_frames']} frames) in {args.out}; "
+          f"{report['failed']} failed attempts; {report['dataset_mb']:.1f} MB, "
+          f"{report['disk_free_gb']:.1f} GB free")
+    return 0
+
+
+def _dataset(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
+    from sandbox.dataset import inspect
+
+    try:
+        if args.dataset_command == "info":
+            print(inspect.info_text(args.path))
+        else:
+            for path in inspect.show(args.path, args.episode, args.out):
+                print(path)
+    except (FileNotFoundError, ValueError, IndexError) as e:
+        parser.exit(2, f"sandbox dataset: error: {e}\n")
+    return 0
 
 
 def _list() -> int:
@@ -137,6 +215,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         except BrokenPipeError:  # e.g. `sandbox list | head`
             sys.stdout = open(os.devnull, "w")  # noqa: SIM115 (flushed at exit)
             return 0
+    if args.command == "generate":
+        return _generate(args, parser)
+    if args.command == "dataset":
+        return _dataset(args, parser)
     return _eval(args, argv, parser)
 
 

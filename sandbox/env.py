@@ -65,7 +65,9 @@ class TabletopEnv(gym.Env):
         self._rng: np.random.Generator | None = None
         self.elapsed_steps = 0
         self.record_frames = False  # set True to collect every frame of long motions
+        self.record_extras = False  # with record_frames: also masks and object states per frame
         self._frames: list[np.ndarray] = []
+        self._extras: list[dict[str, Any]] = []
 
     # -- rendering -------------------------------------------------------------------------
     def renderer(self, size: tuple[int, int]) -> Renderer:
@@ -90,8 +92,20 @@ class TabletopEnv(gym.Env):
         frames, self._frames = self._frames, []
         return frames
 
-    def _record(self) -> None:
+    def take_extras(self) -> list[dict[str, Any]]:
+        """With ``record_extras``: per recorded frame, ``labels`` (object masks at the frame
+        size), ``objects`` (label order), ``obs`` (the task's non-image observation), and
+        ``during_step`` (True for frames taken inside a motion, False after reset or a step)."""
+        extras, self._extras = self._extras, []
+        return extras
+
+    def _record(self, during_step: bool = True) -> None:
         self._frames.append(self.render())
+        if self.record_extras:
+            labels, names = self.segmentation()
+            self._extras.append({"labels": labels.astype(np.uint8), "objects": names,
+                                 "obs": self.task.observation(self.model, self.data),
+                                 "during_step": during_step})
 
     @property
     def _recording(self) -> bool:
@@ -125,9 +139,9 @@ class TabletopEnv(gym.Env):
         mujoco.mj_resetData(self.model, self.data)
         self.task.reset(self.model, self.data, self._rng)
         self.elapsed_steps = 0
-        self._frames = []
+        self._frames, self._extras = [], []
         if self._recording:
-            self._record()
+            self._record(during_step=False)
         return self._observation(), self._info(self.task.success(self.model, self.data))
 
     def step(self, action):
@@ -137,7 +151,7 @@ class TabletopEnv(gym.Env):
                              on_frame=self._record if self._recording else None)
         self.elapsed_steps += 1
         if self._recording:
-            self._record()
+            self._record(during_step=False)
         success = self.task.success(self.model, self.data)
         reward = self.task.step_reward(self.model, self.data)
         limit = self.task.step_limit()

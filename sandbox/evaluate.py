@@ -206,7 +206,7 @@ def _run_in_worker(spec: EpisodeSpec) -> dict[str, Any]:
 
 
 @contextlib.contextmanager
-def _environ(values: dict[str, str]) -> Iterator[None]:
+def worker_environ(values: dict[str, str] = WORKER_ENV) -> Iterator[None]:
     """Add ``values`` to os.environ (keeping any the user set) for the block's duration."""
     added = {k: v for k, v in values.items() if k not in os.environ}
     os.environ.update(added)
@@ -230,7 +230,7 @@ def _iter_results(config: EvalConfig, specs: list[EpisodeSpec]) -> Iterator[dict
     ctx = mp.get_context("spawn")
     # Children inherit the environment from their first instruction, before any import; it
     # stays set while the pool lives, in case the pool replaces a worker.
-    with _environ(WORKER_ENV):
+    with worker_environ(WORKER_ENV):
         pool = ctx.Pool(workers, initializer=_init_worker, initargs=(config,))
         try:
             yield from pool.imap_unordered(_run_in_worker, specs, chunksize=1)

@@ -1,0 +1,149 @@
+"""Dataset generation on real rollouts: resume after a kill, determinism, CLI, loader, inspect."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sandbox.dataset.generator import GenerateConfig, generate
+from sandbox.dataset.reader import SandboxDataset
+
+TASK = "lt-block4-b2b"
+
+
+def _cli(*args, cwd):
+    return subprocess.Popen([sys.executable, "-m", "sandbox", *args], cwd=cwd,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _args(out, episodes=5, *extra):
+    return ["generate", "--task", TASK, "--episodes", str(episodes), "--out", str(out),
+            "--image-size", "64", "--shard-attempts", "2", "--no-progress", *extra]
+
+
+def _episodes(root):
+    data = SandboxDataset(root)
+    return data, [(data.seed(e), data.instruction(e), data.table(e)["action"].tolist())
+                  for e in range(data.num_episodes)]
+
+
+@pytest.fixture(scope="module")
+def clean_run(tmp_path_factory):
+    root = tmp_path_factory.mktemp("gen") / "clean"
+    proc = _cli(*_args(root), cwd=root.parent)
+    out, err = proc.communicate(timeout=600)
+    assert proc.returncode == 0, err[-2000:]
+    return root
+
+
+def test_generated_dataset_has_the_requested_successful_episodes(clean_run):
+    data, eps = _episodes(clean_run)
+    assert data.num_episodes == 5
+    assert all(data.success(e) for e in range(5))
+    for e in range(5):
+        n = data.length(e)
+        assert data.frames(e).shape == (n, 64, 64, 3)
+        assert data.masks(e).shape == (n, 64, 64) and data.masks(e).max() >= 1
+        assert data.object_states(e).shape == (n, 4, 4)
+        table = data.table(e)
+        assert table["next.done"][-1] and not table["next.done"][:-1].any()
+        np.testing.assert_array_equal(table["action"][-1], 0.0)
+    assert len({s for s, _, _ in eps}) == 5  # distinct seeds
+
+
+def test_kill_mid_episode_then_resume_gives_the_same_dataset(clean_run, tmp_path):
+    root = tmp_path / "resumed"
+    proc = _cli(*_args(root), cwd=tmp_path)
+    staging = root / "staging"
+    deadline = time.time() + 300
+    # Wait until one shard is done and the next is being written, then kill hard.
+    while time.time() < deadline:
+        if (staging / "shard-00000.json").exists() and list(staging.glob("*.tmp")):
+            break
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert not (root / "meta" / "info.json").exists()
+    assert list(staging.glob("*.tmp"))  # killed inside a shard, mid-episode
+    again = _cli(*_args(root), cwd=tmp_path)
+    out, err = again.communicate(timeout=600)
+    assert again.returncode == 0, err[-2000:]
+    assert not list(staging.glob("*.tmp"))
+    clean, clean_eps = _episodes(clean_run)
+    resumed, resumed_eps = _episodes(root)
+    assert resumed_eps == clean_eps  # same seeds, instructions, actions: nothing lost or doubled
+    for e in range(clean.num_episodes):
+        np.testing.assert_array_equal(resumed.masks(e), clean.masks(e))
+        np.testing.assert_array_equal(resumed.object_states(e), clean.object_states(e))
+        diff = np.abs(resumed.frames(e).astype(int) - clean.frames(e).astype(int))
+        assert diff.mean() < 1.0
+
+
+def test_more_workers_same_dataset(clean_run, tmp_path):
+    root = tmp_path / "two"
+    proc = _cli(*_args(root, 5, "--workers", "2"), cwd=tmp_path)
+    out, err = proc.communicate(timeout=600)
+    assert proc.returncode == 0, err[-2000:]
+    assert _episodes(root)[1] == _episodes(clean_run)[1]
+
+
+def test_other_settings_into_the_same_folder_are_refused(clean_run):
+    proc = _cli(*_args(clean_run, 5, "--seed", "7"), cwd=clean_run.parent)
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 2 and "other settings" in err
+
+
+def test_cliport_generation_records_the_primitive_frames(tmp_path):
+    info = generate(GenerateConfig(task="cliport-seen", out=tmp_path / "cp", episodes=2,
+                                   image_size=(48, 48), shard_attempts=2, progress=False))
+    data = SandboxDataset(tmp_path / "cp")
+    assert info["total_episodes"] == 2
+    for e in range(2):
+        n = data.length(e)
+        assert n > 20  # frames from inside the pick-and-place
+        table = data.table(e)
+        assert table["action"].shape == (n, 6)
+        steps = data.meta(e)["steps"]
+        assert table["primitive_index"].max() == steps
+
+
+def test_loader_clips(clean_run):
+    import torch
+
+    from sandbox.dataset.loader import ClipDataset, clip_loader, collate_clips
+
+    ds = ClipDataset(clean_run, clip_length=4, size=(32, 32), with_masks=True,
+                     with_object_states=True)
+    item = ds[0]
+    assert item["frames"].shape == (4, 3, 32, 32) and item["frames"].dtype == torch.uint8
+    assert item["masks"].shape == (4, 32, 32) and item["object_states"].shape == (4, 4, 4)
+    assert item["action"].shape == (4, 2) and isinstance(item["instruction"], str)
+    rnd = ClipDataset(clean_run, clip_length=4, sampling="random", clips_per_epoch=6, seed=3)
+    a = [rnd.window(i) for i in range(6)]
+    assert a == [rnd.window(i) for i in range(6)]
+    rnd.set_epoch(1)
+    assert a != [rnd.window(i) for i in range(6)]
+    batch = collate_clips([ds[i] for i in range(2)])
+    assert batch["frames"].shape == (2, 4, 3, 32, 32) and len(batch["instruction"]) == 2
+    loader = clip_loader(ds, batch_size=2, num_workers=2)
+    assert sum(b["frames"].shape[0] for b in loader) == len(ds)
+
+
+def test_inspect_info_and_show(clean_run, tmp_path):
+    from sandbox.dataset import inspect
+
+    text = inspect.info_text(clean_run)
+    assert "episodes 5" in text and "top instructions" in text
+    video, png = inspect.show(clean_run, 2, tmp_path)
+    assert video.exists() and png.exists()
+    with pytest.raises(IndexError):
+        inspect.show(clean_run, 99, tmp_path)
+    proc = _cli("dataset", "info", str(clean_run), cwd=tmp_path)
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 0 and "episodes 5" in out
