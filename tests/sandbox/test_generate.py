@@ -147,3 +147,14 @@ def test_inspect_info_and_show(clean_run, tmp_path):
     proc = _cli("dataset", "info", str(clean_run), cwd=tmp_path)
     out, err = proc.communicate(timeout=120)
     assert proc.returncode == 0 and "episodes 5" in out
+
+
+def test_ray_workers_give_the_same_dataset(clean_run, tmp_path):
+    """Shards as Ray tasks on a local Ray instance (skipped where Ray is not installed)."""
+    ray = pytest.importorskip("ray")
+    try:
+        generate(GenerateConfig(task=TASK, out=tmp_path / "ray", episodes=5, image_size=(64, 64),
+                                shard_attempts=2, ray="local", progress=False))
+    finally:
+        ray.shutdown()
+    assert _episodes(tmp_path / "ray")[1] == _episodes(clean_run)[1]
