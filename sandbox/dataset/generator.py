@@ -226,4 +226,7 @@ def generate(cfg: GenerateConfig) -> dict[str, Any]:
 
 
 def _size_mb(root: Path) -> float:
-    return sum(p.stat().st_size for p in root.rglob("*") if p.is_file()) / 1e6
+    """The dataset's size, without ``staging/`` (kept so a later run can resume or extend;
+    its videos are hard links to the final ones)."""
+    return sum(p.stat().st_size for p in root.rglob("*")
+               if p.is_file() and "staging" not in p.relative_to(root).parts) / 1e6

@@ -25,6 +25,10 @@ def _folder_mb(path: Path) -> float:
     return sum(p.stat().st_size for p in path.rglob("*") if p.is_file()) / 1e6 if path.exists() else 0.0
 
 
+def _dataset_mb(root: Path) -> float:
+    return sum(_folder_mb(root / part) for part in ("meta", "data", "videos", "extras"))
+
+
 def info_text(path: str | Path, top: int = 10) -> str:
     data = SandboxDataset(path)
     root = Path(path)
@@ -41,7 +45,8 @@ def info_text(path: str | Path, top: int = 10) -> str:
         f"  tasks (distinct instructions) {len(data.tasks)}",
         f"  sizes: data {_folder_mb(root / 'data'):.1f} MB, videos {_folder_mb(root / 'videos'):.1f}"
         f" MB, extras {_folder_mb(root / 'extras'):.1f} MB, meta {_folder_mb(root / 'meta'):.2f} "
-        f"MB; {_folder_mb(root) / max(1, data.num_episodes):.2f} MB per episode",
+        f"MB; {_dataset_mb(root) / max(1, data.num_episodes):.2f} MB per episode "
+        f"(staging/ {_folder_mb(root / 'staging'):.1f} MB more, shared video links included)",
         f"  provenance: {info.get('sandbox', {})}",
         f"  top instructions:",
     ]
