@@ -116,6 +116,20 @@ class ArmBinding:
     def effector_xyz(self, data: mujoco.MjData) -> np.ndarray:
         return data.site_xpos[self.site_id].copy()
 
+    def drive(self, model: mujoco.MjModel, data: mujoco.MjData, q: np.ndarray,
+              substeps: int, ramp_substeps: int) -> None:
+        """Step physics ``substeps`` times, ramping the joint setpoints linearly from where they
+        are to ``q`` over the first ``ramp_substeps`` and holding them after: the tool moves at
+        about the commanded speed instead of jumping (a stepped setpoint makes stiff servos whip
+        the tool through objects at several m/s)."""
+        start = data.ctrl[self.actuator_ids].copy()
+        ramp = min(max(1, ramp_substeps), substeps)
+        for i in range(1, ramp + 1):
+            data.ctrl[self.actuator_ids] = start + (q - start) * (i / ramp)
+            mujoco.mj_step(model, data)
+        if substeps > ramp:
+            mujoco.mj_step(model, data, substeps - ramp)
+
 
 @dataclass(frozen=True)
 class PlanarWorkspace:
@@ -186,16 +200,10 @@ class PlanarPushController:
         """One 10 Hz step (one video frame per step: the env takes it after the step)."""
         delta = self.validate(action)
         self.target_xy = self.workspace.clip(self.target_xy + delta)
-        start = data.ctrl[self.arm.actuator_ids].copy()
         q = self.ik.solve(self.target_xyz(), self._quat, self.control_dt)
-        # Ramp the joint targets over the first part of the period, then hold: the tool moves at
-        # about the commanded speed instead of jumping (a stepped setpoint makes the stiff servos
-        # whip the pusher through blocks at several m/s), and it has settled by the period's end.
-        ramp = max(1, int(round(self.ramp_fraction * self.n_substeps)))
-        for i in range(1, ramp + 1):
-            data.ctrl[self.arm.actuator_ids] = start + (q - start) * (i / ramp)
-            mujoco.mj_step(model, data)
-        mujoco.mj_step(model, data, self.n_substeps - ramp)
+        # Ramp over the first part of the period, then hold: settled by the period's end.
+        ramp = int(round(self.ramp_fraction * self.n_substeps))
+        self.arm.drive(model, data, q, self.n_substeps, ramp)
 
     def effector_xyz(self, data: mujoco.MjData) -> np.ndarray:
         return self.arm.effector_xyz(data)

@@ -106,11 +106,8 @@ class PickPlaceController:
 
     # -- motion --------------------------------------------------------------------------------
     def _tick(self, model, data, quat, on_frame) -> None:
-        start = data.ctrl[self.arm.actuator_ids].copy()
         q = self.ik.solve(self.target, quat, self.cfg.ik_tick_s)
-        for i in range(1, self.substeps + 1):
-            data.ctrl[self.arm.actuator_ids] = start + (q - start) * (i / self.substeps)
-            mujoco.mj_step(model, data)
+        self.arm.drive(model, data, q, self.substeps, self.substeps)
         if on_frame is not None and data.time >= self._next_frame_t:
             on_frame()
             self._next_frame_t = data.time + 1.0 / self.cfg.frame_hz
