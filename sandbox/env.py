@@ -113,10 +113,11 @@ class TabletopEnv(gym.Env):
 
     def segmentation(self, size: tuple[int, int] | None = None,
                      camera: str | None = None) -> tuple[np.ndarray, list[str]]:
-        """Per-object label image (0 = background, i+1 = ``names[i]``) and the names."""
+        """Per-object label image (0 = background, i+1 = ``names[i]``, ``ROBOT_LABEL`` = the
+        robot's arm and tool) and the names."""
         objects = self.task.objects(self.model)
         labels = self.renderer(size or self.render_size).object_masks(
-            self.data, camera or self.camera, objects
+            self.data, camera or self.camera, objects, self.task.robot_geoms(self.model)
         )
         return labels, list(objects)
 

@@ -16,6 +16,9 @@ from sandbox import gl_backend
 import mujoco
 import numpy as np
 
+# Mask label of the robot (arm and tool) in object label images; objects take 1..n.
+ROBOT_LABEL = 255
+
 _OBS_FLAGS_OFF = (mujoco.mjtRndFlag.mjRND_SHADOW, mujoco.mjtRndFlag.mjRND_REFLECTION,
                   mujoco.mjtRndFlag.mjRND_SKYBOX)
 
@@ -74,13 +77,19 @@ class Renderer:
         return ids
 
     def object_masks(self, data: mujoco.MjData, camera: str | int,
-                     objects: dict[str, np.ndarray]) -> np.ndarray:
-        """(H, W) int32 labels: 0 background, i+1 where object i's geoms are seen.
+                     objects: dict[str, np.ndarray],
+                     robot: np.ndarray | None = None) -> np.ndarray:
+        """(H, W) int32 labels: 0 background, i+1 where object i's geoms are seen, and
+        ``ROBOT_LABEL`` where the robot's geoms (``robot``, arm and tool) are.
 
         ``objects`` maps an object name to its geom ids, in label order.
         """
+        if len(objects) >= ROBOT_LABEL:
+            raise ValueError(f"{len(objects)} objects do not fit below the robot label {ROBOT_LABEL}")
         ids = self.geom_ids(data, camera)
         lut = np.zeros(self.model.ngeom + 1, dtype=np.int32)
+        if robot is not None and len(robot):
+            lut[np.asarray(robot, dtype=int) + 1] = ROBOT_LABEL
         for label, geoms in enumerate(objects.values(), start=1):
             lut[np.asarray(geoms, dtype=int) + 1] = label
         return lut[ids + 1]

@@ -65,6 +65,12 @@ class Task(ABC):
     def objects(self, model: mujoco.MjModel) -> dict[str, np.ndarray]:
         """Geom ids of each task object currently in the scene, for segmentation masks."""
 
+    def robot_geoms(self, model: mujoco.MjModel) -> np.ndarray:
+        """Geom ids of the robot (arm and tool), labelled ``ROBOT_LABEL`` in masks; the default
+        uses the task's ``robot`` description when it has one."""
+        robot = getattr(self, "robot", None)
+        return robot.geoms(model) if robot is not None else np.zeros(0, dtype=int)
+
     def info(self) -> dict[str, Any]:
         """JSON-serialisable facts about the current episode (targets, chosen blocks)."""
         return {}

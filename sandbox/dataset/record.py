@@ -21,7 +21,7 @@ class EpisodeRecord:
     frames: np.ndarray               # (T, H, W, 3) uint8, the camera
     state: np.ndarray                # (T, S) float32: observation.state (effector position)
     action: np.ndarray               # (T, A) float32
-    masks: np.ndarray                # (T, H, W) uint8 labels: 0 background, i+1 = objects[i]
+    masks: np.ndarray                # (T, H, W) uint8 labels: 0 background, i+1 = objects[i], 255 robot
     objects: list[str]               # object names, in label order
     object_states: np.ndarray        # (T, n_objects, 4) float32: x, y, z, yaw per object
     object_info: dict[str, dict[str, str]]  # per object: static facts (colour, shape, kind, role)

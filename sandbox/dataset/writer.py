@@ -827,7 +827,7 @@ def finalize(root: str | os.PathLike, shards: list[int], *, fps: float, robot_ty
             "version": EXTRAS_VERSION,
             "episodes_path": EXTRAS_EPISODES_PATH,
             "frames_path": EXTRAS_PATH,
-            "mask": "PNG-encoded (H, W) uint8 labels: 0 background, i+1 = objects[i]",
+            "mask": "PNG-encoded (H, W) uint8 labels: 0 background, i+1 = objects[i], 255 = robot",
             "object_states": "list<float32> of n_objects*4: x, y, z, yaw per object",
         },
         **(extra_info or {}),

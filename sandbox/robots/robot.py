@@ -26,3 +26,11 @@ class RobotDescription:
 
     def scene_name(self, local: str) -> str:
         return self.prefix + local
+
+    def geoms(self, model: mujoco.MjModel) -> np.ndarray:
+        """Ids of the arm's and tool's visible geoms in a scene it was attached to."""
+        if not self.prefix:
+            raise ValueError(f"robot {self.name!r} has no prefix; its geoms cannot be told apart")
+        ids = [g for g in range(model.ngeom)
+               if model.body(model.geom_bodyid[g]).name.startswith(self.prefix)]
+        return np.asarray(ids, dtype=int)

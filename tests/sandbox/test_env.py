@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 import tasks  # noqa: F401  (registers LanguageTable-v0)
+from sandbox.render import ROBOT_LABEL
 from tasks.language_table import board
 from tasks.language_table.env import make_env
 
@@ -204,7 +205,12 @@ def test_segmentation_masks_name_the_right_blocks(env):
         colour = env.render()[ys, xs].mean(axis=0)
         rgba = np.array(env.model.mat_rgba[env.model.geom_matid[env.task._geom[name]]][:3])
         assert np.argmax(colour) == np.argmax(rgba) or rgba.max() - rgba.min() < 0.7
-    assert set(np.unique(labels)) <= set(range(len(names) + 1))
+    assert set(np.unique(labels)) <= set(range(len(names) + 1)) | {ROBOT_LABEL}
+    # the robot (arm and pusher) is labelled too, where the camera sees it
+    robot = labels == ROBOT_LABEL
+    assert robot.any()
+    ids = env.renderer(env.render_size).geom_ids(env.data, env.camera)
+    assert set(np.unique(ids[robot])) <= set(env.task.robot_geoms(env.model).tolist())
 
 
 def test_image_is_upright(env):

@@ -127,7 +127,7 @@ def test_recorded_frames_during_pick_and_place_and_segmentation():
     assert len(frames) > 15 and frames[0].shape == (64, 64, 3)
     assert not np.array_equal(frames[0], frames[-1])  # the arm moved
     labels, names = e.segmentation(size=(96, 96), camera="top")
-    seen = set(np.unique(labels)) - {0}
+    seen = set(np.unique(labels)) - {0, 255}         # 255: the robot (arm and suction cup)
     assert len(seen) >= len(names) - 1 and all(1 <= i <= len(names) for i in seen)
 
 

@@ -1,0 +1,277 @@
+"""Training and scoring commands: ``python -m agents {train-slots,eval-slots,encode-latents,
+train-slotdit,train-idm,plot-curves} ...``.
+
+Training commands set glibc's malloc to keep freed memory (``MALLOC_MMAP_MAX_=0``,
+``MALLOC_TRIM_THRESHOLD_``, ``MALLOC_TOP_PAD_``), which more than halves CPU step times of
+PyTorch training here; glibc reads them at start-up, so the command re-executes itself once
+with them set (``--no-malloc-tuning`` keeps the environment as it is).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from pathlib import Path
+
+MALLOC_ENV = {"MALLOC_MMAP_MAX_": "0", "MALLOC_TRIM_THRESHOLD_": "100000000000",
+              "MALLOC_TOP_PAD_": "1000000000"}
+TRAINING = ("train-slots", "train-slotdit", "encode-latents", "train-idm")
+
+
+def _tune_malloc(argv: list[str]) -> None:
+    if "--no-malloc-tuning" in argv or all(os.environ.get(k) == v for k, v in MALLOC_ENV.items()):
+        return
+    env = {**os.environ, **MALLOC_ENV}
+    os.execve(sys.executable, [sys.executable, "-m", "agents", *argv], env)
+
+
+def _overrides(pairs: list[str]) -> dict:
+    out = {}
+    for pair in pairs:
+        if "=" not in pair:
+            raise SystemExit(f"--set takes KEY=VALUE (a JSON value), got {pair!r}")
+        key, value = pair.split("=", 1)
+        try:
+            out[key] = json.loads(value)
+        except json.JSONDecodeError:
+            out[key] = value
+        if isinstance(out[key], list):
+            out[key] = tuple(out[key])
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] in TRAINING:
+        _tune_malloc(argv)
+    parser = argparse.ArgumentParser(prog="python -m agents", description=__doc__.split("\n")[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("train-slots", help="train the stage-1 slot model (resumable)")
+    p.add_argument("--data", required=True, help="training dataset folder (sandbox generate)")
+    p.add_argument("--val-data", help="validation dataset (default: hold out 10%% of --data)")
+    p.add_argument("--preset", default="cpu", help="cpu, cpu-unsupervised, paper, paper-cliport")
+    p.add_argument("--out", required=True, help="run folder: checkpoint, logs, pictures")
+    p.add_argument("--steps", type=int, help="total steps (default: the preset's)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a config field (JSON value), e.g. --set num_slots=8")
+    p.add_argument("--val-every", type=int, default=250)
+    p.add_argument("--ckpt-every", type=int, default=250)
+    p.add_argument("--max-episodes", type=int, help="use only the first N episodes")
+    p.add_argument("--max-minutes", type=float, help="stop (with a checkpoint) after this long")
+    p.add_argument("--threads", type=int, help="torch threads (default: all cores)")
+    p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--no-malloc-tuning", action="store_true")
+
+    p = sub.add_parser("eval-slots", help="score a slot checkpoint against ground-truth masks")
+    p.add_argument("checkpoint")
+    p.add_argument("--data", required=True, help="dataset folder with masks")
+    p.add_argument("--clip-length", type=int, help="frames per clip (default: the config's)")
+    p.add_argument("--clips", type=int, default=200, help="clips to score (spread evenly)")
+    p.add_argument("--json", help="also write the scores here")
+    p.add_argument("--picture", help="write a slot-mask picture of the first clip here")
+    p.add_argument("--threads", type=int)
+    p = sub.add_parser("encode-latents",
+                       help="cache per-frame latents of a dataset: slots of a frozen slot "
+                            "model, or privileged state slots")
+    p.add_argument("--data", required=True, help="dataset folder")
+    p.add_argument("--out", required=True, help="latents file (.safetensors)")
+    p.add_argument("--slots", help="slot model checkpoint (omit with --state)")
+    p.add_argument("--state", action="store_true", help="state slots instead of a slot model")
+    p.add_argument("--names-from", help="state latents whose object-name order to reuse (give "
+                                        "validation state slots the training set's one-hots)")
+    p.add_argument("--max-episodes", type=int)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--threads", type=int)
+    p.add_argument("--no-malloc-tuning", action="store_true")
+
+    p = sub.add_parser("train-slotdit", help="train the SlotDiT predictor on cached latents")
+    p.add_argument("--latents", required=True, help="latents file from encode-latents")
+    p.add_argument("--preset", default="cpu", help="cpu or paper")
+    p.add_argument("--out", required=True, help="run folder: checkpoint, logs, pictures")
+    p.add_argument("--val-latents", help="validation latents (default: hold out 10%%)")
+    p.add_argument("--slot-checkpoint", help="stage-1 model, to decode frames in validation")
+    p.add_argument("--steps", type=int, help="training steps (default 4000)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a DiT, diffusion or training field, e.g. --set hidden=256")
+    p.add_argument("--val-every", type=int, default=500)
+    p.add_argument("--ckpt-every", type=int, default=500)
+    p.add_argument("--max-minutes", type=float)
+    p.add_argument("--threads", type=int)
+    p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--no-malloc-tuning", action="store_true")
+    p = sub.add_parser("train-idm", help="train the inverse dynamics model on cached latents")
+    p.add_argument("--latents", required=True)
+    p.add_argument("--val-latents", help="validation latents (default: hold out 10%%)")
+    p.add_argument("--out", required=True)
+    p.add_argument("--steps", type=int, default=3000)
+    p.add_argument("--batch-size", type=int, default=64)
+    p.add_argument("--lr", type=float, default=1e-4)
+    p.add_argument("--val-every", type=int, default=500)
+    p.add_argument("--max-minutes", type=float)
+    p.add_argument("--threads", type=int)
+    p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--no-malloc-tuning", action="store_true")
+
+    p = sub.add_parser("ship", help="copy a trained run into assets/checkpoints with a manifest")
+    p.add_argument("run")
+    p.add_argument("--dest", required=True, help="e.g. assets/checkpoints/slots_lt_block4_cpu")
+    p.add_argument("--scores", help="JSON file of scores to record")
+    p.add_argument("--command", action="append", default=[], help="a reproducing command")
+    p.add_argument("--dtype", default="float32", choices=["float32", "float16"])
+    p.add_argument("--notes", default="")
+
+    p = sub.add_parser("plot-curves", help="plot a metric of several runs against minutes")
+    p.add_argument("runs", nargs="+", metavar="LABEL=RUN", help="label=run folder")
+    p.add_argument("--metric", default="fg_ari")
+    p.add_argument("--log", default="val.csv", help="val.csv or train.csv")
+    p.add_argument("--x", default="wall_s", choices=["wall_s", "step"])
+    p.add_argument("--target", type=float, help="draw a goal line")
+    p.add_argument("--title", default="")
+    p.add_argument("--out", required=True, help="PNG path")
+    args = parser.parse_args(argv)
+
+    if args.command == "ship":
+        from agents.ship import ship
+
+        scores = json.loads(Path(args.scores).read_text()) if args.scores else {}
+        print(ship(args.run, args.dest, args.command, scores, args.dtype, args.notes))
+        return 0
+
+    if args.command == "plot-curves":
+        from agents.curves import plot_curves
+
+        runs = {}
+        for item in args.runs:
+            if "=" not in item:
+                raise SystemExit(f"runs are LABEL=FOLDER, got {item!r}")
+            label, folder = item.split("=", 1)
+            runs[label] = folder
+        print(plot_curves(runs, args.metric, args.out, args.x, args.log, args.title,
+                          args.target))
+        return 0
+
+    import torch
+
+    if args.threads:
+        torch.set_num_threads(args.threads)
+
+    if args.command == "train-slots":
+        from agents.slots.config import preset
+        from agents.slots.train import train_slots
+
+        overrides = _overrides(args.set)
+        if args.steps:
+            overrides["total_steps"] = args.steps
+        try:
+            cfg = preset(args.preset, **overrides)
+        except (ValueError, TypeError) as exc:
+            raise SystemExit(f"bad slot config: {exc}") from exc
+        result = train_slots(cfg, args.data, args.out, args.val_data, args.val_every,
+                             args.ckpt_every, max_episodes=args.max_episodes,
+                             max_minutes=args.max_minutes, progress=not args.no_progress)
+        print(json.dumps({k: v for k, v in result.items()}, indent=2, default=str))
+        return 0
+
+    if args.command == "encode-latents":
+        from agents.slotdit.latents import encode_slots, state_slots
+
+        if args.state == bool(args.slots):
+            raise SystemExit("give exactly one of --slots CHECKPOINT or --state")
+        if args.state:
+            names = None
+            if args.names_from:
+                from agents.slotdit.latents import Latents
+
+                names = Latents.load(args.names_from).spec["names"]
+            lat = state_slots(args.data, args.max_episodes, names)
+        else:
+            from agents.checkpoint import CheckpointError
+            from agents.slots.train import load_model
+
+            try:
+                model = load_model(args.slots)
+            except CheckpointError as exc:
+                raise SystemExit(str(exc)) from exc
+            lat = encode_slots(model, args.data, args.slots, args.seed, args.max_episodes)
+        path = lat.save(args.out)
+        print(f"{lat.num_episodes} episodes, {len(lat.slots)} frames of "
+              f"{tuple(lat.slots.shape[1:])} {lat.spec['representation']} latents -> {path}")
+        return 0
+
+    if args.command == "train-slotdit":
+        from dataclasses import fields
+
+        from agents.slotdit.diffusion import DiffusionConfig
+        from agents.slotdit.model import DiTConfig
+        from agents.slotdit.model import preset as dit_preset
+        from agents.slotdit.train import TrainConfig, train_slotdit
+
+        groups = {cls: {} for cls in (DiTConfig, DiffusionConfig, TrainConfig)}
+        for key, value in _overrides(args.set).items():
+            owner = [c for c in groups if key in {f.name for f in fields(c)}]
+            if not owner:
+                raise SystemExit(f"unknown setting {key!r}: not a DiT, diffusion or training "
+                                 f"field")
+            groups[owner[0]][key] = value
+        if args.steps:
+            groups[TrainConfig]["steps"] = args.steps
+        try:
+            cfg = dit_preset(args.preset, **groups[DiTConfig])
+            dcfg = DiffusionConfig(**{"window": cfg.window, **groups[DiffusionConfig]})
+            tcfg = TrainConfig(**groups[TrainConfig])
+        except (ValueError, TypeError) as exc:
+            raise SystemExit(f"bad SlotDiT config: {exc}") from exc
+        result = train_slotdit(args.latents, args.out, cfg, dcfg, tcfg, args.slot_checkpoint,
+                               args.val_latents, args.val_every, args.ckpt_every, progress=not args.no_progress,
+                               max_minutes=args.max_minutes)
+        print(json.dumps(result, indent=2, default=str))
+        return 0
+
+    if args.command == "train-idm":
+        from agents.idm.train import train_idm
+
+        result = train_idm(args.latents, args.out, None, args.steps, args.batch_size, args.lr,
+                           val_latents=args.val_latents, val_every=args.val_every,
+                           progress=not args.no_progress, max_minutes=args.max_minutes)
+        print(json.dumps(result, indent=2, default=str))
+        return 0
+
+    if args.command == "eval-slots":
+        import numpy as np
+
+        from agents.checkpoint import CheckpointError
+        from agents.slots.clips import EpisodeClips
+        from agents.slots.scoring import score
+        from agents.slots.train import load_model, validation_picture
+        from sandbox.atomic import write_text_atomic
+
+        try:
+            model = load_model(args.checkpoint)
+        except CheckpointError as exc:
+            raise SystemExit(str(exc)) from exc
+        length = args.clip_length or model.cfg.clip_length
+        clips = EpisodeClips.load(args.data, model.cfg)
+        windows = clips.windows(length)
+        if not windows:
+            raise SystemExit(f"no episode in {args.data} has {length} frames")
+        idx = np.linspace(0, len(windows) - 1, min(args.clips, len(windows))).astype(int)
+        windows = [windows[i] for i in idx]
+        scores = score(model, clips, windows, length, seed=model.cfg.seed)
+        scores.update(checkpoint=str(args.checkpoint), data=str(args.data), clip_length=length,
+                      method=model.cfg.method)
+        text = json.dumps(scores, indent=2)
+        print(text)
+        if args.json:
+            write_text_atomic(Path(args.json), text + "\n")
+        if args.picture:
+            validation_picture(model, clips, windows[0], length, Path(args.picture),
+                               f"{model.cfg.method}  FG-ARI {scores['fg_ari']:.3f}")
+        return 0
+    return 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,93 @@
+"""Model checkpoints: weights as safetensors, the config as JSON, both written atomically.
+
+A checkpoint is a folder: ``model.safetensors`` (the weights), ``config.json`` (``kind``, the
+model config, and facts such as the task it was trained for), and, while training,
+``train_state.pt`` (optimiser, step, wall time) for resuming. Loading checks the kind and names
+what is missing or wrong.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import torch
+from safetensors.torch import load_file, save_file
+
+from sandbox.atomic import atomic_path, write_text_atomic
+
+WEIGHTS = "model.safetensors"
+CONFIG = "config.json"
+TRAIN_STATE = "train_state.pt"
+
+
+class CheckpointError(ValueError):
+    pass
+
+
+def save_weights(folder: str | Path, model: torch.nn.Module, exclude: tuple[str, ...] = ()) -> None:
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    state = {k: v.detach().contiguous().cpu() for k, v in model.state_dict().items()
+             if not k.startswith(exclude)}
+    with atomic_path(folder / WEIGHTS) as tmp:
+        save_file(state, str(tmp))
+
+
+def save_config(folder: str | Path, kind: str, config: dict[str, Any], **facts: Any) -> None:
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    write_text_atomic(folder / CONFIG, json.dumps({"kind": kind, "config": config, **facts},
+                                                  indent=2) + "\n")
+
+
+def read_config(folder: str | Path, kind: str) -> dict[str, Any]:
+    folder = Path(folder)
+    path = folder / CONFIG
+    if not folder.is_dir():
+        raise CheckpointError(f"checkpoint {folder} does not exist (a folder with {CONFIG} "
+                              f"and {WEIGHTS})")
+    if not path.is_file():
+        raise CheckpointError(f"checkpoint {folder} has no {CONFIG}")
+    try:
+        meta = json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise CheckpointError(f"checkpoint {path} is not valid JSON: {exc}") from exc
+    if meta.get("kind") != kind:
+        raise CheckpointError(f"checkpoint {folder} holds a {meta.get('kind')!r} model, "
+                              f"expected {kind!r}")
+    return meta
+
+
+def load_weights(folder: str | Path, model: torch.nn.Module, strict_prefixes: tuple[str, ...] = ()
+                 ) -> None:
+    """Load ``model.safetensors`` into ``model``; keys under ``strict_prefixes`` may be absent
+    (frozen parts saved elsewhere, e.g. a pretrained backbone)."""
+    path = Path(folder) / WEIGHTS
+    if not path.is_file():
+        raise CheckpointError(f"checkpoint {folder} has no {WEIGHTS}")
+    try:
+        state = load_file(str(path))
+    except Exception as exc:  # safetensors raises its own error types for corrupt files
+        raise CheckpointError(f"checkpoint weights {path} cannot be read: {exc}") from exc
+    try:
+        missing, unexpected = model.load_state_dict(state, strict=False)
+    except RuntimeError as exc:      # shape mismatches
+        raise CheckpointError(f"checkpoint {path} does not match the model built from its "
+                              f"config: {str(exc).splitlines()[-1].strip()}") from exc
+    missing = [k for k in missing if not k.startswith(strict_prefixes)]
+    if missing or unexpected:
+        raise CheckpointError(f"checkpoint {path} does not match the model: missing "
+                              f"{missing[:5]}{'...' if len(missing) > 5 else ''}, unexpected "
+                              f"{unexpected[:5]}{'...' if len(unexpected) > 5 else ''}")
+
+
+def save_train_state(folder: str | Path, state: dict[str, Any]) -> None:
+    with atomic_path(Path(folder) / TRAIN_STATE) as tmp:
+        torch.save(state, tmp)
+
+
+def load_train_state(folder: str | Path) -> dict[str, Any] | None:
+    path = Path(folder) / TRAIN_STATE
+    return torch.load(path, weights_only=False) if path.is_file() else None

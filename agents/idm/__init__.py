@@ -1,0 +1,1 @@
+"""Inverse dynamics: slots of two frames -> the action between them."""

@@ -1,0 +1,46 @@
+"""Ship a trained checkpoint into ``assets/checkpoints/NAME``: the weights (optionally as
+float16, loaded back into float32 parameters), ``config.json``, and ``manifest.json`` with what
+a reader needs to trust it: method, data, seeds, steps and time, scores, and the commands that
+reproduce it."""
+
+from __future__ import annotations
+
+import json
+import platform
+from datetime import date
+from pathlib import Path
+from typing import Any
+
+import torch
+from safetensors.torch import load_file, save_file
+
+from agents import checkpoint as ckpt
+from sandbox.atomic import atomic_path, write_text_atomic
+
+
+def ship(run: str | Path, dest: str | Path, commands: list[str], scores: dict[str, Any],
+         dtype: str = "float32", notes: str = "") -> Path:
+    run, dest = Path(run), Path(dest)
+    meta = json.loads((run / ckpt.CONFIG).read_text())
+    dest.mkdir(parents=True, exist_ok=True)
+    state = load_file(str(run / ckpt.WEIGHTS))
+    if dtype == "float16":
+        state = {k: v.half() if v.is_floating_point() else v for k, v in state.items()}
+    elif dtype != "float32":
+        raise ValueError(f"dtype must be float32 or float16, got {dtype!r}")
+    with atomic_path(dest / ckpt.WEIGHTS) as tmp:
+        save_file(state, str(tmp))
+    write_text_atomic(dest / ckpt.CONFIG, json.dumps(meta, indent=2) + "\n")
+    manifest = {
+        "kind": meta["kind"], "method": meta.get("method", meta["kind"]),
+        "trained_steps": meta.get("steps"), "training_wall_minutes":
+            round(float(meta.get("wall_s", 0.0)) / 60, 1),
+        "data": {k: v for k, v in meta.items() if "data" in k or "latents" in k or k in
+                 ("train_frames", "train_episodes", "windows", "train_transitions")},
+        "seed": meta.get("config", {}).get("seed", meta.get("seed", 0)),
+        "scores": scores, "reproduce": commands, "weights_dtype": dtype,
+        "machine": f"{platform.machine()}, 2 cores, torch {torch.__version__}",
+        "date": date.today().isoformat(), "notes": notes,
+    }
+    write_text_atomic(dest / "manifest.json", json.dumps(manifest, indent=2) + "\n")
+    return dest

@@ -1,0 +1,1 @@
+"""SlotDiT: a text-conditioned diffusion transformer over object slots."""

@@ -1,0 +1,167 @@
+"""Per-frame latents of a dataset for the predictor and the IDM: slots or privileged states.
+
+``encode_slots`` runs a frozen stage-1 slot model over every episode, frame by frame with its
+transition (as in closed loop), from a seeded initial sample per episode. ``state_slots``
+arranges the privileged object states as one slot per object, so the same DiT can be trained on
+oracle object-centric latents: ``[x, y, cos yaw, sin yaw, one-hot name]`` for each object on the
+table and ``[x, y, 0, 0, one-hot 'effector']`` for the end effector, positions centred on the
+workspace and scaled to about unit range.
+
+Both give a ``Latents``: ``slots`` (N, S, D) float32 over all frames of all episodes,
+``offsets`` (E + 1) episode boundaries, ``actions`` (N, A), ``effector`` (N, 2), per-episode
+instructions and a description, saved as one safetensors file with JSON metadata.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from safetensors.torch import load_file, save_file
+from tqdm import tqdm
+
+from sandbox.atomic import atomic_path
+from sandbox.dataset.reader import SandboxDataset
+
+# Workspace centre and half-extent of the LanguageTable board (metres) for state slots.
+STATE_CENTRE = (0.375, 0.0)
+STATE_SCALE = (0.15, 0.3)
+
+
+@dataclass
+class Latents:
+    slots: torch.Tensor                 # (N, S, D)
+    offsets: torch.Tensor               # (E + 1,) int64
+    actions: torch.Tensor               # (N, A)
+    effector: torch.Tensor              # (N, 2)
+    instructions: list[str]
+    spec: dict[str, Any] = field(default_factory=dict)   # representation, source, checkpoint
+
+    @property
+    def num_episodes(self) -> int:
+        return len(self.offsets) - 1
+
+    def episode(self, e: int) -> slice:
+        return slice(int(self.offsets[e]), int(self.offsets[e + 1]))
+
+    def length(self, e: int) -> int:
+        return int(self.offsets[e + 1] - self.offsets[e])
+
+    def save(self, path: str | Path) -> Path:
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        meta = {"instructions": json.dumps(self.instructions), "spec": json.dumps(self.spec)}
+        with atomic_path(path) as tmp:
+            save_file({"slots": self.slots.contiguous(), "offsets": self.offsets,
+                       "actions": self.actions.contiguous(),
+                       "effector": self.effector.contiguous()}, str(tmp), metadata=meta)
+        return path
+
+    @classmethod
+    def load(cls, path: str | Path) -> "Latents":
+        path = Path(path)
+        if not path.is_file():
+            raise FileNotFoundError(f"no latents at {path}; make them with `python -m agents "
+                                    f"encode-latents`")
+        from safetensors import safe_open
+
+        with safe_open(str(path), "pt") as f:
+            meta = f.metadata() or {}
+        if "instructions" not in meta:
+            raise ValueError(f"{path} is not a latents file (no instructions in its metadata)")
+        t = load_file(str(path))
+        return cls(t["slots"], t["offsets"], t["actions"], t["effector"],
+                   json.loads(meta["instructions"]), json.loads(meta.get("spec", "{}")))
+
+    def split(self, episodes: list[int]) -> "Latents":
+        parts = [self.episode(e) for e in episodes]
+        lengths = [p.stop - p.start for p in parts]
+        offsets = torch.tensor(np.concatenate([[0], np.cumsum(lengths)]), dtype=torch.int64)
+        cat = lambda x: torch.cat([x[p] for p in parts])  # noqa: E731
+        return Latents(cat(self.slots), offsets, cat(self.actions), cat(self.effector),
+                       [self.instructions[e] for e in episodes], dict(self.spec))
+
+
+def _episode_rows(data: SandboxDataset, e: int) -> tuple[np.ndarray, np.ndarray]:
+    table = data.table(e)
+    return (np.array(table["action"], np.float32).reshape(data.length(e), -1),
+            np.array(table["state"], np.float32).reshape(data.length(e), -1)[:, :2].copy())
+
+
+@torch.no_grad()
+def encode_slots(model, root: str | Path, checkpoint: str = "", seed: int = 0,
+                 max_episodes: int | None = None, progress: bool = True) -> Latents:
+    """Slots of every frame from a frozen slot model (``agents.slots.model.SlotModel``)."""
+    from agents.slots.clips import EpisodeClips
+
+    model.eval()
+    clips = EpisodeClips.load(root, model.cfg, max_episodes, progress)
+    data = SandboxDataset(root)
+    slots, actions, effector = [], [], []
+    for e, frames in enumerate(tqdm(clips.frames, desc="encoding slots", unit="ep",
+                                    disable=not progress)):
+        gen = torch.Generator().manual_seed(seed * 1_000_003 + e)
+        slots.append(model.encode(frames[None], generator=gen, preprocessed=True)[0])
+        a, s = _episode_rows(data, e)
+        actions.append(torch.from_numpy(a))
+        effector.append(torch.from_numpy(s))
+    lengths = [len(s) for s in slots]
+    spec = {"representation": "slots", "source": str(root), "slot_checkpoint": str(checkpoint),
+            "num_slots": model.cfg.num_slots, "slot_dim": model.cfg.slot_dim,
+            "method": model.cfg.method, "seed": seed}
+    return Latents(torch.cat(slots), torch.tensor(np.concatenate([[0], np.cumsum(lengths)])),
+                   torch.cat(actions), torch.cat(effector), clips.instructions, spec)
+
+
+def state_slot_names(data: SandboxDataset) -> list[str]:
+    names = sorted({n for e in range(data.num_episodes) for n in data.objects(e)})
+    return names + ["effector"]
+
+
+def state_frame_slots(positions: np.ndarray, yaws: np.ndarray, objects: list[str],
+                      effector: np.ndarray, names: list[str], num_slots: int) -> np.ndarray:
+    """One frame's state slots (num_slots, 4 + len(names)); unused slots are zero."""
+    d = 4 + len(names)
+    out = np.zeros((num_slots, d), np.float32)
+    cx, cy = STATE_CENTRE
+    sx, sy = STATE_SCALE
+    for i, name in enumerate(objects):
+        out[i, :4] = [(positions[i, 0] - cx) / sx, (positions[i, 1] - cy) / sy,
+                      np.cos(yaws[i]), np.sin(yaws[i])]
+        out[i, 4 + names.index(name)] = 1.0
+    j = len(objects)
+    out[j, :2] = [(effector[0] - cx) / sx, (effector[1] - cy) / sy]
+    out[j, 4 + names.index("effector")] = 1.0
+    return out
+
+
+def state_slots(root: str | Path, max_episodes: int | None = None,
+                names: list[str] | None = None, progress: bool = True) -> Latents:
+    data = SandboxDataset(root)
+    n = data.num_episodes if max_episodes is None else min(max_episodes, data.num_episodes)
+    names = names or state_slot_names(data)
+    unknown = sorted({o for e in range(n) for o in data.objects(e)} - set(names))
+    if unknown:
+        raise ValueError(f"objects {unknown} are not among the state-slot names {names}")
+    num_slots = max(len(data.objects(e)) for e in range(n)) + 1
+    slots, actions, effector, instr = [], [], [], []
+    for e in tqdm(range(n), desc="state slots", unit="ep", disable=not progress):
+        states = data.object_states(e)                       # (T, n, 4): x, y, z, yaw
+        a, s = _episode_rows(data, e)
+        objects = data.objects(e)
+        frames = [state_frame_slots(states[t, :, :2], states[t, :, 3], objects, s[t], names,
+                                    num_slots) for t in range(len(states))]
+        slots.append(torch.from_numpy(np.stack(frames)))
+        actions.append(torch.from_numpy(a))
+        effector.append(torch.from_numpy(s))
+        instr.append(data.instruction(e))
+    lengths = [len(s) for s in slots]
+    spec = {"representation": "state", "source": str(root), "names": names,
+            "num_slots": num_slots, "slot_dim": 4 + len(names),
+            "method": "privileged object states, one slot per object"}
+    return Latents(torch.cat(slots), torch.tensor(np.concatenate([[0], np.cumsum(lengths)])),
+                   torch.cat(actions), torch.cat(effector), instr, spec)

@@ -1,0 +1,351 @@
+"""Train SlotDiT on cached latents (slots of a frozen slot model, or state slots), resumably.
+
+Windows of ``window`` consecutive frames are drawn from the training episodes; every frame gets
+its own noise level (Diffusion Forcing), the caption is replaced by the null caption with
+probability ``text_dropout``, and the loss is the fused-min-SNR-weighted v-MSE. An EMA copy of
+the weights is kept and used for validation and saved as the model. Validation: autoregressive
+rollouts (1 observed frame, then SlotDiT's window/history scheme) from the first frame of
+validation episodes, slot MSE over the first 9 / 19 / 29 generated frames (episodes long enough
+for each), and, when the stage-1 model is given, PSNR / SSIM of the decoded frames against the
+decoded true slots and a picture of predicted vs true frames.
+
+Latents are scaled by one scalar (``latent_scale`` = 1 / their standard deviation, stored in
+the checkpoint) so the diffusion sees unit-variance data.
+"""
+
+from __future__ import annotations
+
+import copy
+import csv
+import time
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from agents import checkpoint as ckpt
+from agents.config import ConfigMixin
+from agents.slotdit.diffusion import Diffusion, DiffusionConfig
+from agents.slotdit.latents import Latents
+from agents.slotdit.model import DiTConfig, SlotDiT
+from agents.slotdit.text import TextEncoder, make_text_encoder
+
+KIND = "slotdit"
+HORIZONS = (9, 19, 29)
+
+
+@dataclass(frozen=True)
+class TrainConfig(ConfigMixin):
+    steps: int = 4000
+    batch_size: int = 32
+    lr: float = 2e-4
+    warmup_steps: int = 100
+    grad_clip: float = 0.05
+    ema_decay: float = 0.999
+    text_dropout: float = 0.1
+    text_encoder: str = "minilm"
+    val_episodes: int = 32
+    val_sampling_steps: int = 10     # DDIM steps in validation rollouts (sampling uses 50)
+    seed: int = 0
+
+
+
+class TextCache:
+    """Token states of every instruction, computed once by a frozen text encoder."""
+
+    def __init__(self, encoder: TextEncoder, instructions: list[str]) -> None:
+        if encoder.trainable:
+            raise ValueError("TextCache needs a frozen text encoder (minilm or t5)")
+        self.encoder = encoder
+        unique = sorted(set(instructions))
+        self.index = {t: i for i, t in enumerate(unique)}
+        tokens, masks = [], []
+        for i in range(0, len(unique), 64):
+            tok, mask = encoder(unique[i:i + 64])
+            tokens.append(tok)
+            masks.append(mask)
+        self.tokens = torch.cat(tokens) if tokens else torch.zeros(0)
+        self.masks = torch.cat(masks) if masks else torch.zeros(0, dtype=torch.bool)
+
+    def __call__(self, texts: list[str]) -> tuple[torch.Tensor, torch.Tensor]:
+        missing = [t for t in texts if t not in self.index]
+        if missing:
+            tok, mask = self.encoder(missing)
+            return self._merge(texts, dict(zip(missing, zip(tok, mask))))
+        idx = torch.tensor([self.index[t] for t in texts])
+        return self.tokens[idx], self.masks[idx]
+
+    def _merge(self, texts, extra):
+        rows = [extra[t] if t in extra else (self.tokens[self.index[t]], self.masks[self.index[t]])
+                for t in texts]
+        return torch.stack([r[0] for r in rows]), torch.stack([r[1] for r in rows])
+
+
+@dataclass
+class Predictor:
+    """A trained SlotDiT with what it needs to sample: diffusion, text, latent scale."""
+
+    net: SlotDiT
+    diffusion: Diffusion
+    text: TextEncoder
+    latent_scale: float
+    spec: dict[str, Any]
+
+    @torch.no_grad()
+    def rollout(self, context: torch.Tensor, horizon: int, instructions: list[str],
+                guidance_scale: float | None = None, generator: torch.Generator | None = None,
+                text_cache: TextCache | None = None) -> torch.Tensor:
+        """Context latents (B, C, S, D) -> generated latents (B, horizon, S, D)."""
+        tok, mask = (text_cache or self.text)(instructions)
+        out = self.diffusion.rollout(self.net, context * self.latent_scale, horizon, tok, mask,
+                                     guidance_scale, generator)
+        return out / self.latent_scale
+
+
+def save_predictor(folder: Path, net: SlotDiT, dcfg: DiffusionConfig, text: TextEncoder,
+                   latent_scale: float, spec: dict[str, Any], **facts: Any) -> None:
+    ckpt.save_weights(folder, net)
+    ckpt.save_config(folder, KIND, asdict(net.cfg), diffusion=asdict(dcfg), text=text.config(),
+                     latent_scale=latent_scale, latents=spec, **facts)
+
+
+def load_predictor(folder: str | Path, sampling_steps: int | None = None) -> Predictor:
+    meta = ckpt.read_config(folder, KIND)
+    try:
+        cfg = DiTConfig.from_dict(meta["config"])
+        dcfg = DiffusionConfig(**meta["diffusion"])
+        text = make_text_encoder(**meta["text"])
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ckpt.CheckpointError(f"checkpoint {folder}: bad SlotDiT config: {exc}") from exc
+    if sampling_steps is not None:
+        dcfg = replace(dcfg, sampling_steps=sampling_steps)
+    net = SlotDiT(cfg)
+    ckpt.load_weights(folder, net)
+    return Predictor(net.eval(), Diffusion(dcfg), text, float(meta["latent_scale"]),
+                     meta.get("latents", {}))
+
+
+def lr_at(t: TrainConfig, step: int) -> float:
+    if step < t.warmup_steps:
+        return t.lr * (step + 1) / t.warmup_steps
+    return t.lr
+
+
+def _windows(lat: Latents, window: int) -> np.ndarray:
+    rows = [(e, s) for e in range(lat.num_episodes)
+            for s in range(0, lat.length(e) - window + 1)]
+    if not rows:
+        raise ValueError(f"no episode has {window} frames")
+    return np.array(rows)
+
+
+def matched_mse(pred: torch.Tensor, true: torch.Tensor) -> float:
+    """Mean over frames of the MSE between slot sets (T, S, D) under the best slot matching."""
+    from scipy.optimize import linear_sum_assignment
+
+    errs = []
+    for p, t in zip(pred, true):
+        cost = ((p[:, None] - t[None]) ** 2).mean(-1).numpy()
+        r, c = linear_sum_assignment(cost)
+        errs.append(float(cost[r, c].mean()))
+    return float(np.mean(errs))
+
+
+@torch.no_grad()
+def validate(pred: Predictor, lat: Latents, episodes: list[int], seed: int,
+             slot_model=None, frames_out: Path | None = None, title: str = "",
+             text_cache: TextCache | None = None) -> dict[str, float]:
+    """Rollout slot MSE at each horizon (episodes long enough for it), against repeating the
+    context frame, and, with a slot model,
+    PSNR / SSIM of decoded predictions against decoded true slots."""
+    from agents.slots.metrics import psnr, ssim
+
+    out: dict[str, float] = {}
+    longest = max(lat.length(e) - 1 for e in episodes)
+    horizon = min(max(HORIZONS), longest)
+    gen = torch.Generator().manual_seed(seed)
+    per_h: dict[int, list[float]] = {h: [] for h in HORIZONS}
+    psnrs, ssims, all_h, static, matched = [], [], [], [], []
+    first_pair = None
+    for e in episodes:
+        x = lat.slots[lat.episode(e)]
+        h_e = min(horizon, len(x) - 1)
+        if h_e < 1:
+            continue
+        y = pred.rollout(x[None, :1], h_e, [lat.instructions[e]], generator=gen,
+                         text_cache=text_cache)[0]
+        err = ((y - x[1:1 + h_e]) ** 2).mean(dim=(1, 2))
+        all_h.append(float(err.mean()))
+        matched.append(matched_mse(y, x[1:1 + h_e]))
+        static.append(float(((x[:1] - x[1:1 + h_e]) ** 2).mean()))
+        for h in HORIZONS:
+            if h_e >= h:
+                per_h[h].append(float(err[:h].mean()))
+        if slot_model is not None:
+            fp, _ = slot_model.decode(y[None])
+            ft, _ = slot_model.decode(x[None, 1:1 + h_e])
+            psnrs.append(psnr(fp[0].numpy(), ft[0].numpy()))
+            ssims.append(ssim(fp[0], ft[0]))
+            if first_pair is None:
+                first_pair = (ft[0], fp[0])
+    out["mse"] = float(np.mean(all_h)) if all_h else float("nan")   # up to 29 frames
+    # slot sets compared as sets (a slot-equivariant model may permute the slots of a frame)
+    out["mse_matched"] = float(np.mean(matched)) if matched else float("nan")
+    # the same frames predicted as "nothing moves" (the context frame repeated): a baseline
+    out["mse_static"] = float(np.mean(static)) if static else float("nan")
+    for h in HORIZONS:
+        out[f"mse_{h}"] = float(np.mean(per_h[h])) if per_h[h] else float("nan")
+        out[f"n_{h}"] = len(per_h[h])
+    if psnrs:
+        out["psnr"], out["ssim"] = float(np.mean(psnrs)), float(np.mean(ssims))
+    if frames_out is not None and first_pair is not None:
+        from agents.slotdit.pictures import prediction_strip
+
+        prediction_strip(first_pair[0], first_pair[1], frames_out, title)
+    return out
+
+
+def train_slotdit(latents: str | Path, out: str | Path, cfg: DiTConfig,
+                  dcfg: DiffusionConfig = DiffusionConfig(), tcfg: TrainConfig = TrainConfig(),
+                  slot_checkpoint: str | Path | None = None,
+                  val_latents: str | Path | None = None, val_every: int = 500,
+                  ckpt_every: int = 500, log_every: int = 10, progress: bool = True,
+                  max_minutes: float | None = None) -> dict[str, Any]:
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    lat = Latents.load(latents)
+    s, d = lat.slots.shape[1:]
+    if (s, d) != (cfg.num_slots, cfg.slot_dim):
+        cfg = cfg.with_(num_slots=s, slot_dim=d)           # the latents decide the token shape
+    if dcfg.window != cfg.window:
+        raise ValueError(f"the diffusion window ({dcfg.window}) and the DiT window "
+                         f"({cfg.window}) differ")
+    text = make_text_encoder(tcfg.text_encoder)
+    cfg = cfg.with_(text_dim=text.dim, text_tokens=text.max_tokens)
+    if (out / ckpt.CONFIG).exists():
+        meta = ckpt.read_config(out, KIND)
+        if meta["config"] != asdict(cfg) or meta.get("train", {}) | {"steps": tcfg.steps} != \
+                asdict(tcfg):
+            raise ValueError(f"{out} holds a SlotDiT run with another config; use a new --out")
+    if val_latents is not None:
+        train, val = lat, Latents.load(val_latents)
+        if tuple(val.slots.shape[1:]) != (s, d):
+            raise ValueError(f"validation latents are {tuple(val.slots.shape[1:])}, training "
+                             f"latents {(s, d)}")
+        n_val = min(tcfg.val_episodes, val.num_episodes)
+    else:                                   # hold out the last 10% of the episodes
+        n_val = min(tcfg.val_episodes, max(1, lat.num_episodes // 10))
+        train = lat.split(list(range(lat.num_episodes - n_val)))
+        val = lat.split(list(range(lat.num_episodes - n_val, lat.num_episodes)))
+    # the longest validation episodes, so that the long horizons have samples
+    val_eps = sorted(sorted(range(val.num_episodes), key=val.length)[-n_val:])
+    windows = _windows(train, cfg.window)
+    latent_scale = float(1.0 / train.slots.std().clamp(min=1e-6))
+    cache = TextCache(text, train.instructions + val.instructions)
+    torch.manual_seed(tcfg.seed)
+    net = SlotDiT(cfg)
+    ema = copy.deepcopy(net).requires_grad_(False)
+    diffusion = Diffusion(dcfg)
+    opt = torch.optim.AdamW(net.parameters(), lr=tcfg.lr, weight_decay=0.0)
+    step, wall = 0, 0.0
+    state = ckpt.load_train_state(out)
+    if state is not None:
+        net.load_state_dict(state["net"])
+        ema.load_state_dict(state["ema"])
+        opt.load_state_dict(state["optimizer"])
+        step, wall = int(state["step"]), float(state["wall_s"])
+    slot_model = None
+    if slot_checkpoint is not None and lat.spec.get("representation") == "slots":
+        from agents.slots.train import load_model
+
+        slot_model = load_model(slot_checkpoint)
+    facts = {"latents_file": str(latents), "val_latents_file": str(val_latents or "held out"),
+             "train_episodes": train.num_episodes,
+             "val_episodes": n_val, "windows": int(len(windows)), "train": asdict(tcfg)}
+    val_pred = Predictor(ema, Diffusion(replace(dcfg, sampling_steps=tcfg.val_sampling_steps)),
+                         text, latent_scale, lat.spec)
+    log_path, val_path = out / "train.csv", out / "val.csv"
+    new_log, new_val = not log_path.exists(), not val_path.exists()
+    log_f, val_f = log_path.open("a", newline=""), val_path.open("a", newline="")
+    log = csv.DictWriter(log_f, ["step", "wall_s", "lr", "loss"])
+    vfields = ["step", "wall_s", "mse", "mse_matched", "mse_static"] + [f"{m}_{h}" for h in HORIZONS for m in ("mse", "n")] + \
+        ["psnr", "ssim"]
+    vlog = csv.DictWriter(val_f, vfields, extrasaction="ignore")
+    if new_log:
+        log.writeheader()
+    if new_val:
+        vlog.writeheader()
+    last: dict[str, Any] = {}
+
+    def do_validate() -> dict[str, Any]:
+        ema.eval()
+        res = validate(val_pred, val, val_eps, tcfg.seed, slot_model,
+                       out / "pictures" / f"val_{step:06d}.png",
+                       f"step {step}: true (top) vs predicted (bottom) frames", cache)
+        vlog.writerow({"step": step, "wall_s": round(wall, 1), **res})
+        val_f.flush()
+        return res
+
+    def checkpoint() -> None:
+        save_predictor(out, ema, dcfg, text, latent_scale, lat.spec, **facts, steps=step,
+                       wall_s=round(wall, 1), last_validation=last)
+        ckpt.save_train_state(out, {"net": net.state_dict(), "ema": ema.state_dict(),
+                                    "optimizer": opt.state_dict(), "step": step, "wall_s": wall})
+
+    deadline = None if max_minutes is None else time.monotonic() + 60 * max_minutes
+    bar = tqdm(total=tcfg.steps, initial=step, desc="train-slotdit", unit="step",
+               disable=not progress, dynamic_ncols=True)
+    net.train()
+    try:
+        while step < tcfg.steps:
+            if deadline is not None and time.monotonic() > deadline:
+                break
+            t0 = time.monotonic()
+            rng = np.random.default_rng([tcfg.seed, step])
+            pick = windows[rng.integers(0, len(windows), tcfg.batch_size)]
+            x0 = torch.stack([train.slots[int(train.offsets[e]) + st:
+                                          int(train.offsets[e]) + st + cfg.window]
+                              for e, st in pick]) * latent_scale
+            tok, mask = cache([train.instructions[e] for e, _ in pick])
+            null = torch.from_numpy(rng.random(tcfg.batch_size) < tcfg.text_dropout)
+            gen = torch.Generator().manual_seed(tcfg.seed * 1_000_003 + step)
+            lr = lr_at(tcfg, step)
+            for g in opt.param_groups:
+                g["lr"] = lr
+            loss = diffusion.loss(net, x0, tok, mask, null, gen)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(net.parameters(), tcfg.grad_clip)
+            opt.step()
+            with torch.no_grad():
+                decay = min(tcfg.ema_decay, (1 + step) / (10 + step))
+                for pe, pn in zip(ema.parameters(), net.parameters()):
+                    pe.lerp_(pn, 1 - decay)
+            step += 1
+            wall += time.monotonic() - t0
+            if step % log_every == 0 or step == 1:
+                log.writerow({"step": step, "wall_s": round(wall, 2), "lr": lr,
+                              "loss": float(loss.detach())})
+                log_f.flush()
+                bar.set_postfix(loss=f"{float(loss.detach()):.4f}")
+            bar.update(1)
+            if step % val_every == 0:
+                t1 = time.monotonic()
+                last = do_validate()
+                bar.write(f"step {step}: " + ", ".join(
+                    f"{k} {v:.4f}" for k, v in last.items() if k.startswith(("mse", "psnr"))))
+                wall += time.monotonic() - t1
+            if step % ckpt_every == 0:
+                checkpoint()
+        if not last or step % val_every != 0:
+            last = do_validate()
+        checkpoint()
+    finally:
+        bar.close()
+        log_f.close()
+        val_f.close()
+    return {"step": step, "wall_s": wall, **last}
+

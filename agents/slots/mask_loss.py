@@ -1,0 +1,146 @@
+"""Ground-truth mask supervision for slot models (training only; ``encode`` never sees masks).
+
+Per clip, the objects present in any frame (labels 1..n and the robot, ``ROBOT_LABEL``) are
+matched to slots by the Hungarian algorithm on the clip-summed cross-entropy, so an object keeps
+one slot across the clip; the slots left over together explain the background. The loss is the
+KL divergence, per location of the encoder grid, from the ground-truth class distribution (the
+area fraction of each object in the cell) to the slots' masks grouped that way, plus a soft Dice
+term per object (small blocks weigh as much as the board): zero exactly when the grouped masks
+equal the targets, positive otherwise. Applied to the decoder's alpha masks and
+optionally to Slot Attention's weights (every iteration), with the same matching. A fixed
+object-to-slot order (label v -> slot v) can replace the matching for a warm-up: with per-slot
+learned initial slots it gives every slot a consistent target from the first step, where random
+matchings of still-identical slots first teach the model to output uniform masks.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from scipy.optimize import linear_sum_assignment
+
+from sandbox.render import ROBOT_LABEL
+
+EPS = 1e-8
+
+
+def clip_classes(labels: torch.Tensor) -> list[list[int]]:
+    """Per clip of (B, T, H, W) labels: the foreground label values present, sorted."""
+    return [[int(v) for v in torch.unique(lab) if int(v) != 0] for lab in labels]
+
+
+def class_targets(labels: torch.Tensor, grid: tuple[int, int], classes: list[list[int]],
+                  ) -> torch.Tensor:
+    """(B, T, H, W) labels -> (B, T, K, L) area fractions on the grid; class 0 is background,
+    class j + 1 is ``classes[b][j]``; absent classes are zero."""
+    b, t = labels.shape[:2]
+    k = 1 + max((len(c) for c in classes), default=0)
+    onehot = labels.new_zeros((b, t, k, *labels.shape[2:]), dtype=torch.float32)
+    for i, cls in enumerate(classes):
+        lab = labels[i]
+        fg = torch.zeros_like(lab, dtype=torch.bool)
+        for j, v in enumerate(cls):
+            hit = lab == v
+            onehot[i, :, j + 1] = hit.float()
+            fg |= hit
+        onehot[i, :, 0] = (~fg).float()
+    pooled = F.adaptive_avg_pool2d(onehot.flatten(0, 1), grid)
+    return pooled.unflatten(0, (b, t)).flatten(-2)
+
+
+def match_slots(preds: list[torch.Tensor], targets: torch.Tensor, classes: list[list[int]],
+                num_slots: int) -> list[np.ndarray]:
+    """Hungarian matching per clip: for each foreground class, its slot. ``preds`` are
+    (B, T, S, L) distributions over slots (summed costs when several)."""
+    with torch.no_grad():
+        cost = 0
+        for p in preds:                                   # (B, S, K): -sum_t,l tgt_k log p_s
+            cost = cost - torch.einsum("btkl,btsl->bsk", targets, p.clamp_min(EPS).log())
+        cost = cost.cpu().numpy()
+    out = []
+    for i, cls in enumerate(classes):
+        n = len(cls)
+        if n + 1 > num_slots:
+            raise ValueError(f"{n} objects in a clip need at least {n + 1} slots "
+                             f"(one left for the background); the model has {num_slots}")
+        if n == 0:
+            out.append(np.zeros(0, dtype=int))
+            continue
+        rows, cols = linear_sum_assignment(cost[i][:, 1:n + 1].T)     # objects x slots
+        assign = np.empty(n, dtype=int)
+        assign[rows] = cols
+        out.append(assign)
+    return out
+
+
+def fixed_slots(classes: list[list[int]], num_slots: int) -> list[np.ndarray]:
+    """A fixed object-to-slot order: object label v -> slot v, the robot -> the last slot
+    (slot 0 and the remaining ones are the background)."""
+    out = []
+    for cls in classes:
+        assign = np.array([num_slots - 1 if v == ROBOT_LABEL else v for v in cls], dtype=int)
+        if any(v != ROBOT_LABEL and not 0 < v < num_slots - 1 for v in cls):
+            raise ValueError(f"a fixed slot order needs object labels below {num_slots - 1}, "
+                             f"got {cls}")
+        out.append(assign)
+    return out
+
+
+def grouped(pred: torch.Tensor, assign: list[np.ndarray], k: int) -> torch.Tensor:
+    """(B, T, S, L) slot distributions -> (B, T, K, L): matched slots per object, the sum of
+    the other slots as background."""
+    b, t, s, l = pred.shape
+    out = pred.new_zeros(b, t, k, l)
+    for i, a in enumerate(assign):
+        rest = torch.ones(s, dtype=torch.bool, device=pred.device)
+        if len(a):
+            idx = torch.as_tensor(a, device=pred.device)
+            out[i, :, 1:1 + len(a)] = pred[i, :, idx]
+            rest[idx] = False
+        out[i, :, 0] = pred[i, :, rest].sum(1)
+    return out
+
+
+def kl_to_targets(targets: torch.Tensor, pred: torch.Tensor) -> torch.Tensor:
+    """Mean over (B, T, L) of sum_k tgt_k (log tgt_k - log pred_k); 0 where tgt_k = 0."""
+    t = targets
+    term = torch.where(t > 0, t * (t.clamp_min(EPS).log() - pred.clamp_min(EPS).log()),
+                       torch.zeros_like(t))
+    return term.sum(2).mean()
+
+
+def dice_to_targets(targets: torch.Tensor, pred: torch.Tensor) -> torch.Tensor:
+    """Mean soft Dice loss over the foreground classes present in each clip (classes 1..K-1,
+    sums over frames and locations): 0 when the masks equal the targets. Unlike the per-pixel
+    KL it weighs a small object as much as a large one."""
+    inter = (targets[:, :, 1:] * pred[:, :, 1:]).sum(dim=(1, 3))
+    total = targets[:, :, 1:].sum(dim=(1, 3)) + pred[:, :, 1:].sum(dim=(1, 3))
+    present = targets[:, :, 1:].sum(dim=(1, 3)) > 0
+    if not present.any():
+        return targets.new_zeros(())
+    dice = 1 - 2 * inter / total.clamp_min(EPS)
+    return dice[present].mean()
+
+
+def mask_supervision_loss(masks: torch.Tensor, labels: torch.Tensor, grid: tuple[int, int],
+                          attention: list[torch.Tensor] | torch.Tensor | None, num_slots: int,
+                          fixed_order: bool = False) -> torch.Tensor:
+    """``masks`` (B, T, S, L) decoder masks, ``labels`` (B, T, H, W) at the model's image size,
+    ``attention`` (B, T, S, L) Slot Attention weights (or a list of them, e.g. one per
+    iteration) or None; ``fixed_order`` uses ``fixed_slots`` instead of Hungarian matching."""
+    classes = clip_classes(labels)
+    targets = class_targets(labels, grid, classes)
+    if attention is None:
+        attention = []
+    elif isinstance(attention, torch.Tensor):
+        attention = [attention]
+    preds = [masks, *attention]
+    assign = fixed_slots(classes, num_slots) if fixed_order else \
+        match_slots(preds, targets, classes, num_slots)
+    k = targets.shape[2]
+    total = targets.new_zeros(())
+    for p in preds:
+        g = grouped(p, assign, k)
+        total = total + kl_to_targets(targets, g) + dice_to_targets(targets, g)
+    return total / len(preds)

@@ -1,0 +1,28 @@
+"""Shared fixtures for agent tests: a small real dataset of oracle episodes, and tiny configs."""
+
+import pytest
+import torch
+
+from agents.slots.config import SlotConfig
+from sandbox.dataset.generator import GenerateConfig, generate
+
+
+@pytest.fixture(scope="session")
+def lt_dataset(tmp_path_factory):
+    """Six successful Block-4 block-to-block oracle episodes at 96x96, with masks."""
+    root = tmp_path_factory.mktemp("data") / "lt"
+    generate(GenerateConfig(task="lt-block4-b2b", out=root, episodes=6, image_size=(96, 96),
+                            shard_attempts=3, progress=False))
+    return root
+
+
+@pytest.fixture
+def tiny_slots():
+    """A slot model config small enough to train a few steps in a test."""
+    torch.manual_seed(0)
+    return SlotConfig(preset="tiny", crop=(0.12, 0.92, 0.0, 1.0), image_size=(16, 20),
+                      cnn_channels=(8, 8), cnn_strides=(2, 1), feature_dim=8, num_slots=6,
+                      slot_dim=16, slot_mlp_hidden=32, transition_heads=2, transition_mlp=32,
+                      decoder_hidden=16, decoder_layers=3, image_decoder_channels=8,
+                      image_decoder_mult=(1, 1), clip_length=3, batch_size=2, lr=3e-3,
+                      warmup_steps=2, total_steps=6, mask_supervision=True)

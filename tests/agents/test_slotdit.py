@@ -1,0 +1,259 @@
+"""SlotDiT: the diffusion maths (schedule, parameterisations, fused min-SNR, DDIM, guidance,
+rollout) and the network (shapes, RoPE equivariance, adaLN-Zero, learning a tiny batch)."""
+
+import math
+
+import pytest
+import torch
+
+from agents.slotdit.diffusion import (Diffusion, DiffusionConfig, cosine_alphas_cumprod,
+                                      fused_snr_weights)
+from agents.slotdit.model import DiTConfig, SlotDiT, apply_rope, preset, rope_angles
+
+TINY = DiTConfig(preset="tiny", slot_dim=6, num_slots=3, window=5, hidden=32, depth=2, heads=2,
+                 text_dim=8, text_tokens=4)
+
+
+def _text(b, cfg=TINY, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    mask = torch.ones(b, cfg.text_tokens, dtype=torch.bool)
+    mask[:, -1] = False
+    return torch.randn(b, cfg.text_tokens, cfg.text_dim, generator=g), mask
+
+
+def test_cosine_schedule_matches_the_reference_values():
+    ab = cosine_alphas_cumprod(1000, 1e-4)
+    assert ab[0] == pytest.approx(0.99999, abs=2e-5)
+    assert ab[999] < 1e-30
+    snr = ab / (1 - ab)
+    assert int(torch.nonzero(snr < 5)[0]) == 267            # first k with SNR < 5 (SlotDiT)
+    ab_dfot = cosine_alphas_cumprod(1000, 0.008)
+    assert int(torch.nonzero(ab_dfot / (1 - ab_dfot) < 5)[0]) == 261
+    assert float(ab_dfot[499]) == pytest.approx(0.494, abs=2e-3)
+    assert torch.all(ab[1:] < ab[:-1])
+    levels = Diffusion().ddim_levels
+    assert levels[:3].tolist() == [-1, 19, 39] and levels[-2:].tolist() == [979, 999]
+
+
+def test_fused_min_snr_weights_reduce_to_min_snr_without_neighbours():
+    snr = torch.tensor([[0.01, 0.5, 4.9, 5.0, 12.0, 1e4]])
+    expected = snr.clamp(max=5) / (snr + 1)
+    assert torch.allclose(fused_snr_weights(snr, 5.0, 0.0), expected, rtol=1e-4)
+    for value in snr[0]:          # a single frame has no neighbours whatever the decay
+        one = value.view(1, 1)
+        assert torch.allclose(fused_snr_weights(one, 5.0, 0.9), one.clamp(max=5) / (one + 1),
+                              rtol=1e-4)
+    # a pure-noise frame next to clean frames keeps a positive weight
+    w = fused_snr_weights(torch.tensor([[1e4, 0.0, 1e4]]), 5.0, 0.9)
+    assert w[0, 1] > 0
+    cum = 0.5 * (1.0 + 1.0)       # exclusive EMA of the neighbours' normalised clipped SNR
+    assert float(w[0, 1]) == pytest.approx(5 * 0.9 * cum / (5 * 0.9 * cum + 1), rel=1e-5)
+
+
+def test_v_x0_eps_conversions_invert():
+    d = Diffusion()
+    g = torch.Generator().manual_seed(0)
+    x0 = torch.randn(2, 5, 3, 6, generator=g)
+    eps = torch.randn(2, 5, 3, 6, generator=g)
+    k = torch.tensor([[0, 10, 267, 500, 998], [999, 1, 300, 700, 50]])
+    xk = d.q_sample(x0, k, eps)
+    v = d.v_target(x0, k, eps)
+    assert torch.allclose(d.x0_from_v(xk, k, v), x0, atol=1e-5)
+    assert torch.allclose(d.eps_from_v(xk, k, v), eps, atol=1e-5)
+    last = torch.full_like(k, 999)
+    assert torch.allclose(d.x0_from_v(xk, last, v), -v, atol=1e-6)
+
+
+def _oracle(d: Diffusion, x0: torch.Tensor):
+    """A 'model' that returns the true v for clean slots x0 (wherever x is)."""
+    def model(x, k, text, mask, null):
+        ab = d._ab(k, x)
+        return (ab.sqrt() * x - x0.repeat_interleave(x.shape[0] // x0.shape[0], 0)) / \
+            (1 - ab).clamp(min=1e-20).sqrt()
+    return model
+
+
+def test_ddim_with_an_oracle_model_recovers_the_clean_slots_and_keeps_the_context():
+    d = Diffusion(DiffusionConfig(window=5, history=2))
+    g = torch.Generator().manual_seed(1)
+    x0 = torch.randn(2, 5, 3, 6, generator=g)
+    text, mask = _text(2)
+    context = torch.tensor([[True, False, False, False, False]] * 2)
+    x = torch.where(context[..., None, None], x0, torch.zeros_like(x0))
+    out = d.sample(_oracle(d, x0), x, context, text, mask, guidance_scale=1.0, generator=g)
+    assert torch.allclose(out, x0, atol=1e-4)
+    assert torch.equal(out[:, 0], x0[:, 0])               # context frames are not touched
+    guided = d.sample(_oracle(d, x0), x, context, text, mask, guidance_scale=1.5, generator=g)
+    assert torch.equal(guided[:, 0], x0[:, 0])
+    assert torch.allclose(guided, x0, atol=1e-4)          # both branches agree with an oracle
+
+
+def test_context_frames_are_unchanged_by_sampling_a_real_network():
+    torch.manual_seed(0)
+    net = SlotDiT(TINY).eval()
+    d = Diffusion(DiffusionConfig(window=5, history=2, sampling_steps=5))
+    x = torch.randn(2, 5, 3, 6)
+    context = torch.tensor([[True, True, False, False, False], [True, False, False, False, False]])
+    text, mask = _text(2)
+    out = d.sample(net, x, context, text, mask, generator=torch.Generator().manual_seed(0))
+    assert torch.equal(out[0, :2], x[0, :2]) and torch.equal(out[1, :1], x[1, :1])
+    assert not torch.allclose(out[0, 2:], x[0, 2:])
+
+
+def test_guidance_scale_one_equals_the_conditional_branch():
+    torch.manual_seed(0)
+    net = SlotDiT(TINY).eval()
+    d = Diffusion(DiffusionConfig(window=5, history=2, sampling_steps=4))
+    x = torch.randn(1, 5, 3, 6)
+    context = torch.tensor([[True, False, False, False, False]])
+    text, mask = _text(1)
+
+    cond = d.sample(net, x, context, text, mask, guidance_scale=1.0,
+                    generator=torch.Generator().manual_seed(3))
+    # scale 1 skips the unconditional branch; a scale a hair above 1 runs both branches in one
+    # interleaved batch and must give the conditional result (w x_c - (w - 1) x_u -> x_c)
+    d_guided = Diffusion(DiffusionConfig(window=5, history=2, sampling_steps=4,
+                                         guidance_scale=1.5))
+    both = d_guided.sample(net, x, context, text, mask, guidance_scale=1.0 + 1e-9,
+                           generator=torch.Generator().manual_seed(3))
+    assert torch.allclose(cond, both, atol=1e-5)
+    guided = d_guided.sample(net, x, context, text, mask,
+                             generator=torch.Generator().manual_seed(3))
+    assert not torch.allclose(cond, guided, atol=1e-4)
+
+
+def test_rollout_shapes_windows_and_history():
+    d = Diffusion(DiffusionConfig(window=5, history=2, sampling_steps=3))
+    calls = []
+
+    def model(x, k, text, mask, null):
+        calls.append(x.shape[1])
+        return torch.zeros_like(x)
+
+    ctx = torch.randn(2, 1, 3, 6)
+    text, mask = _text(2)
+    out = d.rollout(model, ctx, 11, text, mask, guidance_scale=1.0)
+    assert out.shape == (2, 11, 3, 6)
+    # windows: 1 context + 4 new, then 2 history + 3 new, twice -> 4 + 3 + 3 = 10 < 11 -> 4 windows
+    assert len(calls) == 4 * 3 and set(calls) == {5}
+    with pytest.raises(ValueError, match="context must have"):
+        d.rollout(model, torch.randn(2, 5, 3, 6), 3, text, mask)
+
+
+def test_network_shapes_and_adaln_zero_start():
+    torch.manual_seed(0)
+    net = SlotDiT(TINY)
+    x = torch.randn(2, 5, 3, 6)
+    k = torch.randint(0, 1000, (2, 5))
+    text, mask = _text(2)
+    v = net(x, k, text, mask)
+    assert v.shape == x.shape
+    # adaLN-Zero: self-attention and MLP start gated off; only the text cross-attention (its
+    # adaLN is not zeroed, as in SlotDiT) changes the tokens at initialisation
+    h = net.embed(x).reshape(2, 15, -1)
+    e = net.noise_embed(k)
+    y = net.caption(text)
+    block = net.blocks[0]
+    assert torch.count_nonzero(block.ada(e)) == 0
+    out = block(h, e, y, mask, net.rope(5, 3, x.device), 3)
+    bc, sc, gc = block.ada_cross(e).repeat_interleave(3, 1).chunk(3, -1)
+    cross = gc * block.cross(block.norm_q(h) * (1 + sc) + bc, block.norm_kv(y), mask)
+    assert torch.allclose(out, h + cross, atol=1e-6)
+    with pytest.raises(ValueError, match="dimension"):
+        net(torch.randn(2, 5, 3, 7), k, text, mask)
+    assert preset("paper").hidden == 512 and preset("paper").depth == 8
+    assert preset("paper").heads == 8 and preset("paper").window == 10
+    with pytest.raises(ValueError, match="valid: cpu, paper"):
+        preset("xl")
+
+
+def _trained_like(cfg):
+    torch.manual_seed(0)
+    net = SlotDiT(cfg).eval()
+    for block in net.blocks:                 # give the zero-initialised gates some weight
+        torch.nn.init.normal_(block.ada[-1].weight, std=0.2)
+    return net
+
+
+def test_temporal_rope_is_equivariant_to_permuting_slots_within_frames():
+    net = _trained_like(TINY)
+    x = torch.randn(2, 5, 3, 6)
+    k = torch.randint(0, 1000, (2, 5))
+    text, mask = _text(2)
+    perm = torch.tensor([2, 0, 1])
+    v = net(x, k, text, mask)
+    v_p = net(x[:, :, perm], k, text, mask)
+    assert torch.allclose(v[:, :, perm], v_p, atol=1e-5)
+    slot_rope = _trained_like(TINY.with_(rope="temporal+slot"))
+    w = slot_rope(x, k, text, mask)
+    w_p = slot_rope(x[:, :, perm], k, text, mask)
+    assert not torch.allclose(w[:, :, perm], w_p, atol=1e-3)
+    # frames are ordered: permuting frames is not an equivariance
+    fperm = torch.tensor([1, 0, 2, 3, 4])
+    assert not torch.allclose(net(x[:, fperm], k[:, fperm], text, mask)[:, fperm], v, atol=1e-3)
+
+
+def test_rope_rotates_interleaved_pairs_and_keeps_norms():
+    angles = rope_angles(torch.arange(4), 8, 10000.0)
+    assert angles.shape == (4, 4)
+    assert float(angles[1, 0]) == pytest.approx(1.0) and float(angles[1, 1]) == \
+        pytest.approx(10000 ** (-2 / 8))
+    x = torch.randn(4, 8)
+    y = apply_rope(x, angles)
+    assert torch.allclose(y.norm(dim=-1), x.norm(dim=-1), atol=1e-5)
+    assert torch.allclose(y[0], x[0])
+    # pair (0, 1) at position 1 is rotated by 1 rad
+    c, s = math.cos(1.0), math.sin(1.0)
+    assert float(y[1, 0]) == pytest.approx(float(x[1, 0] * c - x[1, 1] * s), abs=1e-5)
+
+
+def test_overfitting_one_tiny_batch_drives_the_loss_down():
+    torch.manual_seed(0)
+    net = SlotDiT(TINY)
+    d = Diffusion(DiffusionConfig(window=5, history=2))
+    x0 = torch.randn(4, 5, 3, 6)
+    text, mask = _text(4)
+    opt = torch.optim.Adam(net.parameters(), lr=2e-3)
+    losses = []
+    for step in range(150):
+        loss = d.loss(net, x0, text, mask, generator=torch.Generator().manual_seed(step % 4))
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        losses.append(float(loss.detach()))
+    assert sum(losses[-10:]) / 10 < 0.5 * sum(losses[:10]) / 10, (losses[:3], losses[-3:])
+
+
+def test_null_caption_replaces_text_only_where_asked():
+    net = _trained_like(TINY)
+    x = torch.randn(2, 5, 3, 6)
+    k = torch.randint(0, 1000, (2, 5))
+    text, mask = _text(2)
+    other, _ = _text(2, seed=5)
+    none = torch.tensor([False, False])
+    both = torch.tensor([True, True])
+    assert torch.allclose(net(x, k, text, mask, none), net(x, k, text, mask))
+    assert torch.allclose(net(x, k, text, mask, both), net(x, k, other, mask, both))
+    assert not torch.allclose(net(x, k, text, mask), net(x, k, other, mask), atol=1e-4)
+
+
+def test_context_prob_trains_on_clean_history_frames():
+    seen = []
+
+    def model(x, k, text, mask, null):
+        seen.append(k.clone())
+        return torch.zeros_like(x)
+
+    text, mask = _text(64)
+    x0 = torch.randn(64, 5, 3, 6)
+    Diffusion(DiffusionConfig(window=5, history=2, context_prob=1.0)).loss(
+        model, x0, text, mask, generator=torch.Generator().manual_seed(0))
+    k = seen[-1]
+    assert torch.all(k[:, 0] == 0)                         # every sample has a clean frame 0
+    two = (k[:, 1] == 0).float().mean()
+    assert 0.3 < float(two) < 0.7                          # half of them 'history' = 2 frames
+    Diffusion(DiffusionConfig(window=5, history=2)).loss(
+        model, x0, text, mask, generator=torch.Generator().manual_seed(0))
+    assert float((seen[-1][:, 0] == 0).float().mean()) < 0.05   # SlotDiT: all independent
+    with pytest.raises(ValueError, match="context_prob"):
+        DiffusionConfig(context_prob=2.0)

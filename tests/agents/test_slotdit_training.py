@@ -1,0 +1,97 @@
+"""Latents (slots of a frozen slot model, privileged state slots) and SlotDiT training on a
+real generated dataset: resume, EMA checkpoint, rollouts from the saved predictor."""
+
+import csv
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import torch
+
+from agents.slotdit.diffusion import DiffusionConfig
+from agents.slotdit.latents import Latents, encode_slots, state_slots
+from agents.slotdit.model import DiTConfig
+from agents.slotdit.train import TrainConfig, load_predictor, train_slotdit
+from agents.slots.model import SlotModel
+from sandbox.dataset.reader import SandboxDataset
+
+TINY = DiTConfig(preset="tiny", hidden=32, depth=1, heads=2, window=4)
+DIFF = DiffusionConfig(window=4, history=2)
+
+
+def test_state_slots_hold_each_object_and_the_effector(lt_dataset, tmp_path):
+    lat = state_slots(lt_dataset, progress=False)
+    data = SandboxDataset(lt_dataset)
+    assert lat.num_episodes == data.num_episodes == 6
+    names = lat.spec["names"]
+    assert names[-1] == "effector" and lat.slots.shape[1:] == (5, 4 + len(names))
+    e0 = lat.slots[lat.episode(0)]
+    objects = data.objects(0)
+    states = data.object_states(0)
+    i = names.index(objects[1])
+    assert float(e0[0, 1, 4 + i]) == 1.0
+    assert float(e0[3, 1, 0]) == pytest.approx((states[3, 1, 0] - 0.375) / 0.15, abs=1e-5)
+    assert float(e0[3, 1, 2]) == pytest.approx(np.cos(states[3, 1, 3]), abs=1e-5)
+    eff = data.table(0)["state"]
+    assert float(e0[2, 4, 1]) == pytest.approx(eff[2][1] / 0.3, abs=1e-5)
+    path = lat.save(tmp_path / "s.safetensors")
+    back = Latents.load(path)
+    assert torch.equal(back.slots, lat.slots) and back.instructions == lat.instructions
+    assert back.spec["representation"] == "state"
+    with pytest.raises(FileNotFoundError, match="encode-latents"):
+        Latents.load(tmp_path / "none.safetensors")
+
+
+def test_encoded_slots_match_the_slot_model_frame_by_frame(lt_dataset, tiny_slots):
+    model = SlotModel(tiny_slots).eval()
+    lat = encode_slots(model, lt_dataset, "tiny", seed=3, max_episodes=2, progress=False)
+    assert lat.slots.shape[1:] == (tiny_slots.num_slots, tiny_slots.slot_dim)
+    data = SandboxDataset(lt_dataset)
+    frames = torch.from_numpy(data.frames(1).transpose(0, 3, 1, 2).copy())
+    gen = torch.Generator().manual_seed(3 * 1_000_003 + 1)
+    prev, ref = None, []
+    for t in range(len(frames)):
+        prev, _ = model.encode_step(frames[t:t + 1], prev, generator=gen)
+        ref.append(prev[0])
+    # the cache stores frames quantised to uint8 at the model size; the same up to rounding
+    assert torch.allclose(lat.slots[lat.episode(1)], torch.stack(ref), atol=0.05)
+    assert lat.spec["method"].startswith("mask-supervised")
+
+
+def test_train_resume_and_rollout_from_the_checkpoint(lt_dataset, tmp_path):
+    lat_path = state_slots(lt_dataset, progress=False).save(tmp_path / "state.safetensors")
+    out = tmp_path / "run"
+    tcfg = TrainConfig(steps=4, batch_size=4, val_episodes=2, val_sampling_steps=2,
+                       warmup_steps=1)
+    res = train_slotdit(lat_path, out, TINY, DIFF, tcfg, val_every=2, ckpt_every=2,
+                        log_every=1, progress=False)
+    assert res["step"] == 4
+    assert np.isfinite(res["mse"]) and "mse_9" in res
+    with open(out / "train.csv") as f:
+        assert [int(r["step"]) for r in csv.DictReader(f)] == [1, 2, 3, 4]
+    meta = json.loads((out / "config.json").read_text())
+    assert meta["kind"] == "slotdit" and meta["latents"]["representation"] == "state"
+    assert meta["text"]["kind"] == "minilm" and meta["steps"] == 4
+    train_slotdit(lat_path, out, TINY, DIFF, TrainConfig(**{**tcfg.__dict__, "steps": 6}),
+                  val_every=3, ckpt_every=3, log_every=1, progress=False)
+    with open(out / "train.csv") as f:
+        assert [int(r["step"]) for r in csv.DictReader(f)][-2:] == [5, 6]
+    with pytest.raises(ValueError, match="another config"):
+        train_slotdit(lat_path, out, TINY.with_(hidden=64), DIFF, tcfg, progress=False)
+    with pytest.raises(ValueError, match="window"):
+        train_slotdit(lat_path, tmp_path / "w", TINY, DiffusionConfig(), tcfg, progress=False)
+    pred = load_predictor(out, sampling_steps=2)
+    lat = Latents.load(lat_path)
+    ctx = lat.slots[lat.episode(0)][None, :1]
+    a = pred.rollout(ctx, 7, [lat.instructions[0]], generator=torch.Generator().manual_seed(0))
+    b = pred.rollout(ctx, 7, [lat.instructions[0]], generator=torch.Generator().manual_seed(0))
+    assert a.shape == (1, 7, *lat.slots.shape[1:]) and torch.equal(a, b)
+    proc = subprocess.run([sys.executable, "-m", "agents", "train-slotdit", "--latents",
+                           str(lat_path), "--out", str(tmp_path / "cli"), "--steps", "2",
+                           "--set", "hidden=32", "--set", "depth=1", "--set", "heads=2",
+                           "--set", "batch_size=2", "--set", "val_sampling_steps=2",
+                           "--set", "nonsense=1", "--no-progress"],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode != 0 and "unknown setting 'nonsense'" in proc.stderr
