@@ -199,14 +199,20 @@ class Transition(nn.Module):
 
 # -- decoders ---------------------------------------------------------------------------------
 class BroadcastDecoder(nn.Module):
-    """Stage A: every slot broadcast to every encoder location (+ a learned position table),
+    """Stage A: every slot broadcast to every encoder location (+ a learned position table, or
+    a linear embedding of the location's coordinates),
     an MLP to ``feature_dim`` features and one alpha logit. Without the initial LayerNorm the
     first layer is applied to slot and position separately and summed (the same function)."""
 
-    def __init__(self, cfg: SlotConfig, num_locations: int) -> None:
+    def __init__(self, cfg: SlotConfig, grid: tuple[int, int]) -> None:
         super().__init__()
         d, h = cfg.slot_dim, cfg.decoder_hidden
-        self.pos = nn.Parameter(torch.randn(1, 1, num_locations, d) / math.sqrt(d))
+        self.pos_kind = cfg.decoder_pos
+        if cfg.decoder_pos == "learned":
+            self.pos = nn.Parameter(torch.randn(1, 1, grid[0] * grid[1], d) / math.sqrt(d))
+        else:              # a soft position embedding: smooth in space, learned in minutes
+            self.register_buffer("coords", grid_coords(*grid), persistent=False)
+            self.pos_proj = nn.Linear(4, d)
         self.norm = nn.LayerNorm(d) if cfg.decoder_initial_norm else None
         self.first = nn.Linear(d, h)
         rest: list[nn.Module] = [nn.ReLU()]
@@ -215,12 +221,19 @@ class BroadcastDecoder(nn.Module):
         rest.append(nn.Linear(h, cfg.feature_dim + 1))
         self.rest = nn.Sequential(*rest)
 
+    def position(self) -> torch.Tensor:
+        """(1, 1, L, D) position embedding of the grid."""
+        if self.pos_kind == "learned":
+            return self.pos
+        return self.pos_proj(self.coords)[None, None]
+
     def forward(self, slots: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """slots (N, S, D) -> features (N, L, C) summed over slots, masks (N, S, L)."""
+        pos = self.position()
         if self.norm is not None:
-            h = self.first(self.norm(slots[:, :, None] + self.pos))
+            h = self.first(self.norm(slots[:, :, None] + pos))
         else:
-            h = self.first(slots)[:, :, None] + F.linear(self.pos, self.first.weight)
+            h = self.first(slots)[:, :, None] + F.linear(pos, self.first.weight)
         out = self.rest(h)                                              # (N, S, L, C + 1)
         feats, alpha = out[..., :-1], out[..., -1]
         masks = alpha.softmax(dim=1)
@@ -305,13 +318,12 @@ class SlotModel(nn.Module):
         self.cfg = cfg
         self.encoder = CNNEncoder(cfg) if cfg.encoder == "cnn" else DINOv2Encoder(cfg, dinov2)
         self.grid = self.encoder.grid
-        n_loc = self.grid[0] * self.grid[1]
         c, d = cfg.feature_dim, cfg.slot_dim
         self.project = nn.Sequential(nn.LayerNorm(c), nn.Linear(c, c), nn.ReLU(), nn.Linear(c, d))
         self.init = LearnedRandomInit(cfg.num_slots, d, cfg.slot_init == "per-slot")
         self.slot_attention = SlotAttention(d, cfg.slot_mlp_hidden)
         self.transition = Transition(d, cfg.transition_heads, cfg.transition_mlp)
-        self.decoder = BroadcastDecoder(cfg, n_loc)
+        self.decoder = BroadcastDecoder(cfg, self.grid)
         self.image_decoder = ImageDecoder(cfg, self.grid)
         self._init_weights()
 

@@ -34,8 +34,9 @@ def test_shapes_and_masks_sum_to_one(tiny_slots):
     assert torch.allclose(up.sum(2), torch.ones(()), atol=1e-4)
 
 
-def test_decoder_is_slot_permutation_equivariant(tiny_slots):
-    model = SlotModel(tiny_slots).eval()
+@pytest.mark.parametrize("pos", ["learned", "coords"])
+def test_decoder_is_slot_permutation_equivariant(tiny_slots, pos):
+    model = SlotModel(tiny_slots.with_(decoder_pos=pos)).eval()
     slots = torch.randn(2, 3, tiny_slots.num_slots, tiny_slots.slot_dim)
     perm = torch.randperm(tiny_slots.num_slots)
     recon, masks = model.decode(slots)
