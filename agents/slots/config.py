@@ -41,7 +41,7 @@ class SlotConfig(ConfigMixin):
     decoder_hidden: int = 128
     decoder_layers: int = 3
     decoder_initial_norm: bool = False
-    decoder_pos: str = "learned"           # "learned" table per location (DINOSAUR) or "coords"
+    decoder_pos: str = "learned"           # "learned" table (DINOSAUR), "coords" or "relative"
     # -- decoder: stage B (features -> pixels) --------------------------------------------------
     image_decoder_channels: int = 32
     image_decoder_mult: tuple[int, ...] = (1, 2)   # one level per entry, upsampling between
@@ -81,8 +81,9 @@ class SlotConfig(ConfigMixin):
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
         if self.num_slots < 2:
             raise ValueError("need at least 2 slots")
-        if self.decoder_pos not in ("learned", "coords"):
-            raise ValueError(f"unknown decoder_pos {self.decoder_pos!r}; valid: learned, coords")
+        if self.decoder_pos not in ("learned", "coords", "relative"):
+            raise ValueError(f"unknown decoder_pos {self.decoder_pos!r}; valid: learned, "
+                             f"coords, relative")
         if self.slot_init not in ("shared", "per-slot"):
             raise ValueError(f"unknown slot_init {self.slot_init!r}; valid: shared, per-slot")
         if self.fixed_order_steps and self.slot_init != "per-slot":

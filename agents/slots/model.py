@@ -210,8 +210,12 @@ class BroadcastDecoder(nn.Module):
         self.pos_kind = cfg.decoder_pos
         if cfg.decoder_pos == "learned":
             self.pos = nn.Parameter(torch.randn(1, 1, grid[0] * grid[1], d) / math.sqrt(d))
-        else:              # a soft position embedding: smooth in space, learned in minutes
+        elif cfg.decoder_pos == "coords":  # a soft position embedding, smooth in space
             self.register_buffer("coords", grid_coords(*grid), persistent=False)
+            self.pos_proj = nn.Linear(4, d)
+        else:              # "relative": offsets from a centre read out of each slot
+            self.register_buffer("coords", grid_coords(*grid)[:, :2], persistent=False)
+            self.centre = nn.Linear(d, 2)
             self.pos_proj = nn.Linear(4, d)
         self.norm = nn.LayerNorm(d) if cfg.decoder_initial_norm else None
         self.first = nn.Linear(d, h)
@@ -227,8 +231,23 @@ class BroadcastDecoder(nn.Module):
             return self.pos
         return self.pos_proj(self.coords)[None, None]
 
+    def relative_position(self, slots: torch.Tensor) -> torch.Tensor:
+        """(N, S, L, D): embedding of [dy, dx, dy^2, dx^2] from each slot's centre (in grid
+        fractions) to every location, so a mask is a function of the offset."""
+        centre = torch.sigmoid(self.centre(slots))                      # (N, S, 2)
+        off = self.coords[None, None] - centre[:, :, None]              # (N, S, L, 2)
+        return self.pos_proj(torch.cat([off, off * off], -1) * 4.0)
+
     def forward(self, slots: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """slots (N, S, D) -> features (N, L, C) summed over slots, masks (N, S, L)."""
+        if self.pos_kind == "relative":
+            rel = self.relative_position(slots)
+            h = self.first(self.norm(slots[:, :, None] + rel)) if self.norm is not None else \
+                self.first(slots)[:, :, None] + F.linear(rel, self.first.weight)
+            out = self.rest(h)
+            feats, alpha = out[..., :-1], out[..., -1]
+            masks = alpha.softmax(dim=1)
+            return torch.einsum("nsl,nslc->nlc", masks, feats), masks
         pos = self.position()
         if self.norm is not None:
             h = self.first(self.norm(slots[:, :, None] + pos))

@@ -34,7 +34,7 @@ def test_shapes_and_masks_sum_to_one(tiny_slots):
     assert torch.allclose(up.sum(2), torch.ones(()), atol=1e-4)
 
 
-@pytest.mark.parametrize("pos", ["learned", "coords"])
+@pytest.mark.parametrize("pos", ["learned", "coords", "relative"])
 def test_decoder_is_slot_permutation_equivariant(tiny_slots, pos):
     model = SlotModel(tiny_slots.with_(decoder_pos=pos)).eval()
     slots = torch.randn(2, 3, tiny_slots.num_slots, tiny_slots.slot_dim)
