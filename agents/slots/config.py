@@ -54,6 +54,7 @@ class SlotConfig(ConfigMixin):
     mask_loss_weight: float = 1.0
     mask_supervise_attention: bool = True  # also tie Slot Attention's weights (every iteration)
     fixed_order_steps: int = 0             # warm-up steps with a fixed object-to-slot order
+    centre_loss_weight: float = 0.0        # pull a relative decoder's centres to the objects
     # -- training ------------------------------------------------------------------------------
     clip_length: int = 3
     batch_size: int = 4
@@ -104,7 +105,7 @@ LT_CROP = (0.12, 0.92, 0.0, 1.0)
 
 PRESETS: dict[str, SlotConfig] = {
     "cpu": SlotConfig(preset="cpu", crop=LT_CROP, mask_supervision=True, slot_init="per-slot",
-                      fixed_order_steps=1000),
+                      fixed_order_steps=1000, decoder_pos="relative", centre_loss_weight=10.0),
     "cpu-unsupervised": SlotConfig(preset="cpu-unsupervised", crop=LT_CROP,
                                    mask_supervision=False),
     "paper": SlotConfig(

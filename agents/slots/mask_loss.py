@@ -123,12 +123,49 @@ def dice_to_targets(targets: torch.Tensor, pred: torch.Tensor) -> torch.Tensor:
     return dice[present].mean()
 
 
+def object_centroids(labels: torch.Tensor, classes: list[list[int]]
+                     ) -> tuple[torch.Tensor, torch.Tensor]:
+    """(B, T, K-1, 2) centroids (y, x in [0, 1], pixel centres) of each foreground class and
+    (B, T, K-1) whether the class is visible in that frame."""
+    b, t, h, w = labels.shape
+    k = max((len(c) for c in classes), default=0)
+    ys = ((torch.arange(h) + 0.5) / h).view(h, 1)
+    xs = ((torch.arange(w) + 0.5) / w).view(1, w)
+    cent = torch.zeros(b, t, k, 2)
+    seen = torch.zeros(b, t, k, dtype=torch.bool)
+    for i, cls in enumerate(classes):
+        for j, v in enumerate(cls):
+            mk = (labels[i] == v).float()
+            area = mk.sum((-1, -2))
+            cent[i, :, j, 0] = (mk * ys).sum((-1, -2)) / area.clamp(min=1)
+            cent[i, :, j, 1] = (mk * xs).sum((-1, -2)) / area.clamp(min=1)
+            seen[i, :, j] = area > 0
+    return cent, seen
+
+
+def centre_loss(centres: torch.Tensor, labels: torch.Tensor, classes: list[list[int]],
+                assign: list[np.ndarray]) -> torch.Tensor:
+    """Squared distance between each matched slot's decoder centre (B, T, S, 2) and its
+    object's centroid, over the frames where the object is visible."""
+    cent, seen = object_centroids(labels, classes)
+    errs = []
+    for i, a in enumerate(assign):
+        if len(a):
+            d = ((centres[i][:, torch.as_tensor(a)] - cent[i, :, :len(a)]) ** 2).sum(-1)
+            errs.append(d[seen[i, :, :len(a)]])
+    errs = [e for e in errs if e.numel()]
+    return torch.cat(errs).mean() if errs else centres.new_zeros(())
+
+
 def mask_supervision_loss(masks: torch.Tensor, labels: torch.Tensor, grid: tuple[int, int],
                           attention: list[torch.Tensor] | torch.Tensor | None, num_slots: int,
-                          fixed_order: bool = False) -> torch.Tensor:
+                          fixed_order: bool = False, centres: torch.Tensor | None = None,
+                          centre_weight: float = 0.0) -> torch.Tensor:
     """``masks`` (B, T, S, L) decoder masks, ``labels`` (B, T, H, W) at the model's image size,
     ``attention`` (B, T, S, L) Slot Attention weights (or a list of them, e.g. one per
-    iteration) or None; ``fixed_order`` uses ``fixed_slots`` instead of Hungarian matching."""
+    iteration) or None; ``fixed_order`` uses ``fixed_slots`` instead of Hungarian matching;
+    ``centres`` (B, T, S, 2), a slot-relative decoder's centres, are pulled to their matched
+    objects' centroids with ``centre_weight``."""
     classes = clip_classes(labels)
     targets = class_targets(labels, grid, classes)
     if attention is None:
@@ -143,4 +180,7 @@ def mask_supervision_loss(masks: torch.Tensor, labels: torch.Tensor, grid: tuple
     for p in preds:
         g = grouped(p, assign, k)
         total = total + kl_to_targets(targets, g) + dice_to_targets(targets, g)
-    return total / len(preds)
+    total = total / len(preds)
+    if centres is not None and centre_weight > 0:
+        total = total + centre_weight * centre_loss(centres, labels, classes, assign)
+    return total

@@ -231,10 +231,14 @@ class BroadcastDecoder(nn.Module):
             return self.pos
         return self.pos_proj(self.coords)[None, None]
 
+    def centres(self, slots: torch.Tensor) -> torch.Tensor:
+        """(..., S, D) slots -> (..., S, 2) centres (y, x as fractions of the image)."""
+        return torch.sigmoid(self.centre(slots))
+
     def relative_position(self, slots: torch.Tensor) -> torch.Tensor:
         """(N, S, L, D): embedding of [dy, dx, dy^2, dx^2] from each slot's centre (in grid
         fractions) to every location, so a mask is a function of the offset."""
-        centre = torch.sigmoid(self.centre(slots))                      # (N, S, 2)
+        centre = self.centres(slots)                                    # (N, S, 2)
         off = self.coords[None, None] - centre[:, :, None]              # (N, S, L, 2)
         return self.pos_proj(torch.cat([off, off * off], -1) * 4.0)
 
@@ -461,7 +465,9 @@ class SlotModel(nn.Module):
                 preprocess_labels(cfg, labels.flatten(0, 1)).unflatten(0, (b, t))
             out["mask_loss"] = mask_supervision_loss(
                 masks.flatten(-2), lab, self.grid,
-                attn if cfg.mask_supervise_attention else None, cfg.num_slots, fixed_order)
+                attn if cfg.mask_supervise_attention else None, cfg.num_slots, fixed_order,
+                self.decoder.centres(slots) if cfg.decoder_pos == "relative" else None,
+                cfg.centre_loss_weight)
             loss = loss + cfg.mask_loss_weight * out["mask_loss"]
         out["loss"] = loss
         out.update(slots=slots, recon=recon.clamp(0, 1), masks=masks, target=target)

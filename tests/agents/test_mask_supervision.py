@@ -145,3 +145,23 @@ def test_dice_weighs_a_small_object_like_a_large_one():
         float(dice_to_targets(targets, miss_large)))
     assert float(kl_to_targets(targets, miss_small.clamp_min(1e-3))) < \
         float(kl_to_targets(targets, miss_large.clamp_min(1e-3)))
+
+
+def test_centre_loss_is_zero_at_the_centroids_and_grows_away_from_them():
+    from agents.slots.mask_loss import centre_loss, object_centroids
+
+    labels = torch.zeros(1, 2, 10, 10, dtype=torch.uint8)
+    labels[0, :, 0:2, 0:2] = 1                    # centroid (0.1, 0.1)
+    labels[0, 1, 6:10, 4:6] = 2                   # visible in frame 1 only: (0.8, 0.5)
+    classes = clip_classes(labels)
+    cent, seen = object_centroids(labels, classes)
+    assert torch.allclose(cent[0, 0, 0], torch.tensor([0.1, 0.1]))
+    assert torch.allclose(cent[0, 1, 1], torch.tensor([0.8, 0.5]))
+    assert seen[0].tolist() == [[True, False], [True, True]]
+    assign = [np.array([2, 0])]
+    centres = torch.zeros(1, 2, 3, 2)
+    centres[0, :, 2] = torch.tensor([0.1, 0.1])
+    centres[0, 1, 0] = torch.tensor([0.8, 0.5])
+    assert float(centre_loss(centres, labels, classes, assign)) == pytest.approx(0.0, abs=1e-7)
+    centres[0, 1, 0] = torch.tensor([0.5, 0.5])
+    assert float(centre_loss(centres, labels, classes, assign)) == pytest.approx(0.09 / 3)
