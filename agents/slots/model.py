@@ -225,34 +225,24 @@ class BroadcastDecoder(nn.Module):
         rest.append(nn.Linear(h, cfg.feature_dim + 1))
         self.rest = nn.Sequential(*rest)
 
-    def position(self) -> torch.Tensor:
-        """(1, 1, L, D) position embedding of the grid."""
-        if self.pos_kind == "learned":
-            return self.pos
-        return self.pos_proj(self.coords)[None, None]
-
     def centres(self, slots: torch.Tensor) -> torch.Tensor:
         """(..., S, D) slots -> (..., S, 2) centres (y, x as fractions of the image)."""
         return torch.sigmoid(self.centre(slots))
 
-    def relative_position(self, slots: torch.Tensor) -> torch.Tensor:
-        """(N, S, L, D): embedding of [dy, dx, dy^2, dx^2] from each slot's centre (in grid
-        fractions) to every location, so a mask is a function of the offset."""
-        centre = self.centres(slots)                                    # (N, S, 2)
-        off = self.coords[None, None] - centre[:, :, None]              # (N, S, L, 2)
+    def position(self, slots: torch.Tensor) -> torch.Tensor:
+        """The position embedding added to each broadcast slot: (1, 1, L, D) for a table or
+        coordinates; (N, S, L, D) for ``relative``, an embedding of [dy, dx, dy^2, dx^2] from
+        each slot's centre to every location, so a mask is a function of the offset."""
+        if self.pos_kind == "learned":
+            return self.pos
+        if self.pos_kind == "coords":
+            return self.pos_proj(self.coords)[None, None]
+        off = self.coords[None, None] - self.centres(slots)[:, :, None]   # (N, S, L, 2)
         return self.pos_proj(torch.cat([off, off * off], -1) * 4.0)
 
     def forward(self, slots: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """slots (N, S, D) -> features (N, L, C) summed over slots, masks (N, S, L)."""
-        if self.pos_kind == "relative":
-            rel = self.relative_position(slots)
-            h = self.first(self.norm(slots[:, :, None] + rel)) if self.norm is not None else \
-                self.first(slots)[:, :, None] + F.linear(rel, self.first.weight)
-            out = self.rest(h)
-            feats, alpha = out[..., :-1], out[..., -1]
-            masks = alpha.softmax(dim=1)
-            return torch.einsum("nsl,nslc->nlc", masks, feats), masks
-        pos = self.position()
+        pos = self.position(slots)
         if self.norm is not None:
             h = self.first(self.norm(slots[:, :, None] + pos))
         else:
