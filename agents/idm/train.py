@@ -7,7 +7,6 @@ training actions' mean), as a ratio: below 1 the IDM has learned something.
 
 from __future__ import annotations
 
-import csv
 import time
 from dataclasses import asdict
 from pathlib import Path
@@ -18,6 +17,7 @@ import torch
 from tqdm import tqdm
 
 from agents import checkpoint as ckpt
+from agents.csvlog import CsvLog
 from agents.idm.model import IDMConfig, InverseDynamics
 from agents.slotdit.latents import Latents
 
@@ -97,12 +97,8 @@ def train_idm(latents: str | Path, out: str | Path, cfg: IDMConfig | None = None
     facts = {"latents_file": str(latents), "val_latents_file": str(val_latents or "held out"),
              "train_transitions": int(len(idx)), "lr": lr, "batch_size": batch_size,
              "grad_clip": grad_clip, "seed": seed}
-    new = not (out / "val.csv").exists()
-    vf = (out / "val.csv").open("a", newline="")
-    vlog = csv.DictWriter(vf, ["step", "wall_s", "mse", "mean_predictor_mse", "ratio",
-                               "transitions", "train_loss"])
-    if new:
-        vlog.writeheader()
+    vlog = CsvLog(out / "val.csv", ["step", "wall_s", "mse", "mean_predictor_mse", "ratio",
+                                    "transitions", "train_loss"])
     last: dict[str, Any] = {}
     deadline = None if max_minutes is None else time.monotonic() + 60 * max_minutes
     bar = tqdm(total=steps, initial=step, desc="train-idm", unit="step", disable=not progress)
@@ -124,9 +120,8 @@ def train_idm(latents: str | Path, out: str | Path, cfg: IDMConfig | None = None
                 model.eval()
                 last = evaluate(model, val, mean_action)
                 model.train()
-                vlog.writerow({"step": step, "wall_s": round(wall, 1),
-                               "train_loss": float(loss.detach()), **last})
-                vf.flush()
+                vlog.write({"step": step, "wall_s": round(wall, 1),
+                            "train_loss": float(loss.detach()), **last})
                 bar.set_postfix(ratio=f"{last['ratio']:.3f}")
                 save_idm(out, model, lat.spec, **facts, steps=step, wall_s=round(wall, 1),
                          validation=last)
@@ -140,5 +135,5 @@ def train_idm(latents: str | Path, out: str | Path, cfg: IDMConfig | None = None
         ckpt.save_train_state(out, {"optimizer": opt.state_dict(), "step": step, "wall_s": wall})
     finally:
         bar.close()
-        vf.close()
+        vlog.close()
     return {"step": step, "wall_s": wall, **last}

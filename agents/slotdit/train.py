@@ -16,7 +16,6 @@ the checkpoint) so the diffusion sees unit-variance data.
 from __future__ import annotations
 
 import copy
-import csv
 import time
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
@@ -28,6 +27,7 @@ from tqdm import tqdm
 
 from agents import checkpoint as ckpt
 from agents.config import ConfigMixin
+from agents.csvlog import CsvLog
 from agents.slotdit.diffusion import Diffusion, DiffusionConfig
 from agents.slotdit.latents import Latents
 from agents.slotdit.model import DiTConfig, SlotDiT
@@ -267,17 +267,10 @@ def train_slotdit(latents: str | Path, out: str | Path, cfg: DiTConfig,
              "val_episodes": n_val, "windows": int(len(windows)), "train": asdict(tcfg)}
     val_pred = Predictor(ema, Diffusion(replace(dcfg, sampling_steps=tcfg.val_sampling_steps)),
                          text, latent_scale, lat.spec)
-    log_path, val_path = out / "train.csv", out / "val.csv"
-    new_log, new_val = not log_path.exists(), not val_path.exists()
-    log_f, val_f = log_path.open("a", newline=""), val_path.open("a", newline="")
-    log = csv.DictWriter(log_f, ["step", "wall_s", "lr", "loss"])
-    vfields = ["step", "wall_s", "mse", "mse_matched", "mse_static"] + [f"{m}_{h}" for h in HORIZONS for m in ("mse", "n")] + \
-        ["psnr", "ssim"]
-    vlog = csv.DictWriter(val_f, vfields, extrasaction="ignore")
-    if new_log:
-        log.writeheader()
-    if new_val:
-        vlog.writeheader()
+    log = CsvLog(out / "train.csv", ["step", "wall_s", "lr", "loss"])
+    horizons = [f"{m}_{h}" for h in HORIZONS for m in ("mse", "n")]
+    vfields = ["step", "wall_s", "mse", "mse_matched", "mse_static", *horizons, "psnr", "ssim"]
+    vlog = CsvLog(out / "val.csv", vfields)
     last: dict[str, Any] = {}
 
     def do_validate() -> dict[str, Any]:
@@ -285,8 +278,7 @@ def train_slotdit(latents: str | Path, out: str | Path, cfg: DiTConfig,
         res = validate(val_pred, val, val_eps, tcfg.seed, slot_model,
                        out / "pictures" / f"val_{step:06d}.png",
                        f"step {step}: true (top) vs predicted (bottom) frames", cache)
-        vlog.writerow({"step": step, "wall_s": round(wall, 1), **res})
-        val_f.flush()
+        vlog.write({"step": step, "wall_s": round(wall, 1), **res})
         return res
 
     def checkpoint() -> None:
@@ -327,9 +319,8 @@ def train_slotdit(latents: str | Path, out: str | Path, cfg: DiTConfig,
             step += 1
             wall += time.monotonic() - t0
             if step % log_every == 0 or step == 1:
-                log.writerow({"step": step, "wall_s": round(wall, 2), "lr": lr,
-                              "loss": float(loss.detach())})
-                log_f.flush()
+                log.write({"step": step, "wall_s": round(wall, 2), "lr": lr,
+                           "loss": float(loss.detach())})
                 bar.set_postfix(loss=f"{float(loss.detach()):.4f}")
             bar.update(1)
             if step % val_every == 0:
@@ -345,7 +336,7 @@ def train_slotdit(latents: str | Path, out: str | Path, cfg: DiTConfig,
         checkpoint()
     finally:
         bar.close()
-        log_f.close()
-        val_f.close()
+        log.close()
+        vlog.close()
     return {"step": step, "wall_s": wall, **last}
 

@@ -11,7 +11,6 @@ checkpoint; the clip sampled at step ``k`` is the same either way.
 
 from __future__ import annotations
 
-import csv
 import json
 import math
 import time
@@ -24,6 +23,7 @@ import torch
 from tqdm import tqdm
 
 from agents import checkpoint as ckpt
+from agents.csvlog import CsvLog
 from agents.slots.clips import EpisodeClips
 from agents.slots.config import SlotConfig
 from agents.slots.model import SlotModel
@@ -57,23 +57,6 @@ def load_model(folder: str | Path, dinov2: torch.nn.Module | None = None) -> Slo
     model = SlotModel(cfg, dinov2)
     ckpt.load_weights(folder, model, strict_prefixes=FROZEN)
     return model.eval()
-
-
-class _Log:
-    def __init__(self, path: Path, fields: list[str]) -> None:
-        self.path, self.fields = path, fields
-        new = not path.exists()
-        self.file = path.open("a", newline="")
-        self.writer = csv.DictWriter(self.file, fieldnames=fields, extrasaction="ignore")
-        if new:
-            self.writer.writeheader()
-
-    def write(self, row: dict[str, Any]) -> None:
-        self.writer.writerow(row)
-        self.file.flush()
-
-    def close(self) -> None:
-        self.file.close()
 
 
 def _tensorboard(out: Path):
@@ -133,8 +116,8 @@ def train_slots(cfg: SlotConfig, data: str | Path, out: str | Path,
              "train_frames": train_clips.num_frames, "train_episodes": len(train_clips.frames)}
     save_model(out, model, **facts, steps=step, wall_s=wall)
     losses = ["loss", "image_loss", "feature_loss", "mask_loss"]
-    log = _Log(out / "train.csv", ["step", "wall_s", "lr", *losses])
-    vlog = _Log(out / "val.csv", ["step", "wall_s", "fg_ari", "fg_ari_video", "mbo", "miou",
+    log = CsvLog(out / "train.csv", ["step", "wall_s", "lr", *losses])
+    vlog = CsvLog(out / "val.csv", ["step", "wall_s", "fg_ari", "fg_ari_video", "mbo", "miou",
                                   "psnr", "objects_owned", "clips_all_owned"])
     tb = _tensorboard(out)
     last: dict[str, Any] = {}
