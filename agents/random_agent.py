@@ -20,5 +20,7 @@ class RandomAgent:
         return np.asarray(self.action_space.sample())
 
 
-def make_random_agent(env: gym.Env, seed: int) -> RandomAgent:
+def make_random_agent(env: gym.Env, seed: int, **options: str) -> RandomAgent:
+    if options:
+        raise ValueError(f"the random agent takes no options, got {sorted(options)}")
     return RandomAgent(env.action_space, seed)

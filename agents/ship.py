@@ -18,6 +18,18 @@ from agents import checkpoint as ckpt
 from sandbox.atomic import atomic_path, write_text_atomic
 
 
+def data_source(meta: dict[str, Any]) -> dict[str, Any]:
+    """The task and frame size of the dataset a run trained on, from its ``generate.json``
+    (the slot model's ``data``, or the latents' ``source``); empty when it is not found."""
+    root = meta.get("data") or meta.get("latents", {}).get("source")
+    path = Path(root) / "generate.json" if root else None
+    if path is None or not path.is_file():
+        return {}
+    gen = json.loads(path.read_text())
+    return {"task": gen.get("task"), "image_size": gen.get("image_size"),
+            "dataset": {k: gen.get(k) for k in ("task", "split", "seed", "image_size", "agent")}}
+
+
 def ship(run: str | Path, dest: str | Path, commands: list[str], scores: dict[str, Any],
          dtype: str = "float32", notes: str = "") -> Path:
     run, dest = Path(run), Path(dest)
@@ -31,8 +43,11 @@ def ship(run: str | Path, dest: str | Path, commands: list[str], scores: dict[st
     with atomic_path(dest / ckpt.WEIGHTS) as tmp:
         save_file(state, str(tmp))
     write_text_atomic(dest / ckpt.CONFIG, json.dumps(meta, indent=2) + "\n")
+    source = data_source(meta)
     manifest = {
         "kind": meta["kind"], "method": meta.get("method", meta["kind"]),
+        "task": source.get("task"), "image_size": source.get("image_size"),
+        "dataset": source.get("dataset"),
         "trained_steps": meta.get("steps"), "training_wall_minutes":
             round(float(meta.get("wall_s", 0.0)) / 60, 1),
         "data": {k: v for k, v in meta.items() if "data" in k or "latents" in k or k in

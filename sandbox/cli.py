@@ -66,11 +66,17 @@ def build_parser() -> argparse.ArgumentParser:
         description="Run episodes 0..N-1 of each task with seeds derived from (--seed, task, "
         "episode); write results.json, results.md, success.png and one mp4 per episode.",
     )
-    ev.add_argument("--task", required=True,
-                    help="task name, or several separated by commas (see `sandbox list`)")
+    which = ev.add_mutually_exclusive_group(required=True)
+    which.add_argument("--task",
+                       help="task name, or several separated by commas (see `sandbox list`)")
+    which.add_argument("--suite", help="a named grid of tasks with the paper's figures beside "
+                       "ours: paper-control")
     ev.add_argument("--agent", default="oracle", help="agent name (default: oracle)")
-    ev.add_argument("--episodes", type=_positive_int, default=50,
-                    help="episodes per task (default: 50)")
+    ev.add_argument("--agent-option", action="append", default=[], metavar="KEY=VALUE",
+                    help="an option for the agent's factory (repeatable), e.g. "
+                    "sampling_steps=10 for the SlotDiT agents")
+    ev.add_argument("--episodes", type=_positive_int, default=None,
+                    help="episodes per task (default: 50, or the suite's count)")
     ev.add_argument("--seed", type=_non_negative_int, default=0, help="base seed (default: 0)")
     ev.add_argument("--out", type=Path, required=True, help="output folder (created if needed)")
     ev.add_argument("--workers", type=_positive_int, default=1,
@@ -183,11 +189,28 @@ def _eval(args: argparse.Namespace, argv: Sequence[str], parser: argparse.Argume
     from sandbox.evaluate import (AgentBuildError, EvalConfig, EvalConfigError, check_config,
                                   evaluate, parse_tasks)
 
+    options = []
+    for item in args.agent_option:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            parser.exit(2, f"sandbox eval: error: --agent-option wants KEY=VALUE, got {item!r}\n")
+        options.append((key.strip(), value.strip()))
+    try:
+        if args.suite:
+            from sandbox.suites import get_suite
+
+            suite = get_suite(args.suite)
+            tasks, episodes = suite.tasks, args.episodes or suite.episodes
+        else:
+            tasks, episodes = parse_tasks(args.task), args.episodes or 50
+    except UnknownNameError as e:
+        parser.exit(2, f"sandbox eval: error: {e}\n")
     config = EvalConfig(
-        tasks=parse_tasks(args.task), out=args.out, agent=args.agent, episodes=args.episodes,
+        tasks=tasks, out=args.out, agent=args.agent, episodes=episodes,
         seed=args.seed, workers=args.workers, max_steps=args.max_steps,
         image_size=args.image_size, video=not args.no_video, caption=args.caption,
-        progress=not args.no_progress, argv=tuple(argv),
+        progress=not args.no_progress, agent_options=tuple(options), suite=args.suite,
+        argv=tuple(argv),
     )
     try:
         check_config(config)

@@ -207,3 +207,11 @@ class PlanarPushController:
 
     def effector_xyz(self, data: mujoco.MjData) -> np.ndarray:
         return self.arm.effector_xyz(data)
+
+    def snapshot(self) -> dict[str, np.ndarray]:
+        """The controller's own state (target and IK configuration), for ``restore``."""
+        return {"target_xy": self.target_xy.copy(), "ik_q": self.ik.q}
+
+    def restore(self, snap: dict[str, np.ndarray]) -> None:
+        self.target_xy = np.asarray(snap["target_xy"], dtype=float).copy()
+        self.ik.set_q(snap["ik_q"])

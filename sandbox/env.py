@@ -63,6 +63,7 @@ class TabletopEnv(gym.Env):
         self.observation_space = gym.spaces.Dict(spaces)
         self._renderers: dict[tuple[int, int], Renderer] = {}
         self._rng: np.random.Generator | None = None
+        self.episode_seed: int | None = None  # the seed of the last reset (None: unseeded)
         self.elapsed_steps = 0
         self.record_frames = False  # set True to collect every frame of long motions
         self.record_extras = False  # with record_frames: also masks and object states per frame
@@ -137,6 +138,7 @@ class TabletopEnv(gym.Env):
         super().reset(seed=seed)
         if seed is not None or self._rng is None:
             self._rng = np.random.default_rng(seed)
+        self.episode_seed = None if seed is None else int(seed)
         mujoco.mj_resetData(self.model, self.data)
         self.task.reset(self.model, self.data, self._rng)
         self.elapsed_steps = 0
@@ -159,6 +161,30 @@ class TabletopEnv(gym.Env):
         limit = self.max_episode_steps if limit is None else min(limit, self.max_episode_steps)
         truncated = (not success) and self.elapsed_steps >= limit
         return self._observation(), reward, success, truncated, self._info(success)
+
+    # -- state -----------------------------------------------------------------------------
+    def snapshot(self) -> dict[str, Any]:
+        """Physics (everything integration reads: state, controls, warm start) and controller state now; ``restore`` on an env reset with the same seed
+        (so the task's sampled goal is the same) puts it in exactly this state."""
+        size = mujoco.mj_stateSize(self.model, mujoco.mjtState.mjSTATE_INTEGRATION)
+        physics = np.empty(size)
+        mujoco.mj_getState(self.model, self.data, physics, mujoco.mjtState.mjSTATE_INTEGRATION)
+        snap = getattr(self.controller, "snapshot", None)
+        if snap is None:
+            raise NotImplementedError(f"the {type(self.controller).__name__} cannot snapshot "
+                                      f"its state")
+        return {"physics": physics, "controller": snap(), "elapsed_steps": self.elapsed_steps,
+                "seed": self.episode_seed}
+
+    def restore(self, snap: dict[str, Any]) -> None:
+        if snap["seed"] != self.episode_seed:
+            raise ValueError(f"snapshot of the episode with seed {snap['seed']} cannot be "
+                             f"restored into the episode with seed {self.episode_seed}")
+        mujoco.mj_setState(self.model, self.data, snap["physics"],
+                           mujoco.mjtState.mjSTATE_INTEGRATION)
+        mujoco.mj_forward(self.model, self.data)
+        self.controller.restore(snap["controller"])
+        self.elapsed_steps = int(snap["elapsed_steps"])
 
     def close(self) -> None:
         for r in self._renderers.values():

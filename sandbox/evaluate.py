@@ -27,7 +27,7 @@ import re
 import shlex
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from importlib import metadata as _metadata
 from pathlib import Path
 from typing import Any, Iterator, Sequence
@@ -37,7 +37,8 @@ import numpy as np
 import sandbox
 from sandbox.atomic import atomic_path, write_text_atomic
 from sandbox.episode import EpisodeSpec, run_episode
-from sandbox.registry import UnknownNameError, agent_names, get_task, make_agent
+from sandbox.registry import (NO_PREFERENCE, UnknownNameError, agent_names,
+                              agent_observation_size, get_task, make_agent)
 from sandbox.video import CODEC, DEFAULT_FPS, PIX_FMT, write_video
 from sandbox.wilson import wilson_interval
 
@@ -74,6 +75,8 @@ class EvalConfig:
     video: bool = True
     caption: bool = False
     progress: bool = True
+    agent_options: tuple[tuple[str, str], ...] = ()   # (key, value) pairs for the factory
+    suite: str | None = None                           # a named grid (sandbox.suites)
     argv: tuple[str, ...] | None = field(default=None, compare=False)
 
 
@@ -138,6 +141,26 @@ def check_config(config: EvalConfig) -> None:
             raise UnknownNameError(f"tasks without a scripted oracle: {', '.join(missing)}")
 
 
+def unbuildable_tasks(config: EvalConfig) -> dict[str, str]:
+    """Tasks the agent says it cannot run (e.g. no checkpoint for that environment), with the
+    reason; a suite reports them as not run instead of stopping the whole grid."""
+    out = {}
+    for task in config.tasks:
+        try:
+            agent_observation_size(config.agent, task)
+        except Exception as e:  # the agent's own error says what is missing
+            out[task] = f"{type(e).__name__}: {e}"
+    return out
+
+
+def suite_reference(config: EvalConfig) -> dict[str, Any]:
+    from sandbox.suites import get_suite
+
+    suite = get_suite(config.suite)
+    return {"suite": suite.name, "source": suite.reference_source,
+            "paper_pc_success": suite.reference.get(config.agent, {})}
+
+
 # -- running ----------------------------------------------------------------------------------
 def video_name(task: str, episode: int, success: bool) -> str:
     safe = re.sub(r"[^A-Za-z0-9._-]", "_", task)
@@ -152,10 +175,25 @@ class EpisodeRunner:
         self.config = config
         self._envs: dict[str, Any] = {}
 
+    def image_size(self, task: str):
+        """The configured size; the task's default unless the agent asks for its own."""
+        size = self.config.image_size
+        if size == TASK_DEFAULT:
+            try:
+                wanted = agent_observation_size(self.config.agent, task)
+            except Exception as e:  # e.g. its checkpoints are missing: say so, plainly
+                raise AgentBuildError(f"could not build agent {self.config.agent!r} for task "
+                                      f"{task!r}: {type(e).__name__}: {e}") from e
+            if wanted is not NO_PREFERENCE:
+                size = wanted
+        return size
+
     def env(self, task: str):
         if task not in self._envs:
-            size = self.config.image_size
-            sizes = {} if size == TASK_DEFAULT else {"image_size": size, "render_size": size}
+            size = self.image_size(task)
+            sizes = {} if size == TASK_DEFAULT else {"image_size": size}
+            if size not in (TASK_DEFAULT, None):
+                sizes["render_size"] = size
             self._envs[task] = get_task(task).make_env(
                 render_mode="rgb_array" if self.config.video else None,
                 max_episode_steps=self.config.max_steps, **sizes,
@@ -165,13 +203,21 @@ class EpisodeRunner:
     def __call__(self, spec: EpisodeSpec) -> dict[str, Any]:
         env = self.env(spec.task)
         try:
-            agent = make_agent(spec.agent, get_task(spec.task), env, spec.agent_seed)
-        except (ImportError, AttributeError, UnknownNameError) as e:
+            agent = make_agent(spec.agent, get_task(spec.task), env, spec.agent_seed,
+                               dict(self.config.agent_options))
+        except (ImportError, AttributeError, UnknownNameError, ValueError, OSError) as e:
             raise AgentBuildError(
                 f"could not build agent {spec.agent!r} for task {spec.task!r}: "
                 f"{type(e).__name__}: {e}"
             ) from e
-        result = run_episode(spec, env, agent, record_video=self.config.video)
+        try:
+            result = run_episode(spec, env, agent, record_video=self.config.video)
+        finally:
+            if hasattr(agent, "close"):
+                agent.close()
+        agent_s = dict(getattr(getattr(agent, "timings", None), "seconds", {}) or {})
+        if self.config.video and hasattr(agent, "video_frames"):
+            result.frames = agent.video_frames(result.frames)  # e.g. slot masks beside frames
         entry = result.record()
         entry["video"] = None
         if self.config.video:
@@ -183,7 +229,7 @@ class EpisodeRunner:
             stale = out / video_name(spec.task, spec.episode, not result.success)
             stale.unlink(missing_ok=True)  # from an earlier run into the same folder
             entry["video"] = name
-        return {"entry": entry, "wall_s": result.wall_s}
+        return {"entry": entry, "wall_s": result.wall_s, "agent_s": agent_s}
 
     def close(self) -> None:
         for env in self._envs.values():
@@ -248,7 +294,9 @@ def evaluate(config: EvalConfig) -> dict[str, Any]:
     check_config(config)
     out = Path(config.out)
     out.mkdir(parents=True, exist_ok=True)
-    specs = plan_episodes(config)
+    not_run = unbuildable_tasks(config) if config.suite else {}
+    runnable = tuple(t for t in config.tasks if t not in not_run)
+    specs = plan_episodes(replace(config, tasks=runnable))
     date = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
     start = time.perf_counter()
     done: list[dict[str, Any]] = []
@@ -273,14 +321,22 @@ def evaluate(config: EvalConfig) -> dict[str, Any]:
                         [w for e, w in zip(per_episode, walls) if e["task"] == task])
         for task in config.tasks
     }
+    for task, reason in not_run.items():
+        per_task[task]["not_run"] = reason
     overall = aggregate(per_episode, walls)
     overall["eval_s"] = eval_s
+    stages = sorted({k for d in done for k in d.get("agent_s", {})})
+    if stages:  # where the agent's time went (encode / sample / idm ...), summed over episodes
+        overall["agent_seconds"] = {k: float(sum(d["agent_s"].get(k, 0.0) for d in done))
+                                    for k in stages}
     results = {
         "metadata": run_metadata(config, date, eval_s),
         "per_episode": per_episode,
         "per_task": per_task,
         "aggregated": overall,
     }
+    if config.suite:
+        results["reference"] = suite_reference(config)
     write_json(out / "results.json", results)
     write_text(out / "results.md", results_markdown(results))
     write_success_plot(out / "success.png", results)
@@ -319,6 +375,8 @@ def run_metadata(config: EvalConfig, date: str, eval_s: float) -> dict[str, Any]
         "command": shlex.join(["sandbox", *argv]) if argv is not None else None,
         "argv": argv,
         "agent": config.agent,
+        "agent_options": dict(config.agent_options),
+        "suite": config.suite,
         "tasks": list(config.tasks),
         "episodes_per_task": config.episodes,
         "base_seed": config.seed,
@@ -358,20 +416,36 @@ def results_markdown(results: dict[str, Any]) -> str:
     ]
     if meta["command"]:
         lines.append(f"- command: `{meta['command']}`")
-    lines += [
-        "",
-        "| task | episodes | successes | success rate | 95% Wilson interval | mean steps |",
-        "|---|---:|---:|---:|---:|---:|",
-    ]
+    ref = results.get("reference")
+    paper = ref["paper_pc_success"] if ref else None
+    if ref:
+        lines.append(f"- suite: `{ref['suite']}`; paper figures: {ref['source']}"
+                     + ("" if paper else f" (none for agent `{meta['agent']}`)"))
+    head = "| task | episodes | successes | success rate | 95% Wilson interval | mean steps |"
+    rule = "|---|---:|---:|---:|---:|---:|"
+    if ref:
+        head, rule = head + " paper |", rule + "---:|"
+    lines += ["", head, rule]
     rows = list(results["per_task"].items())
     if len(rows) > 1:
         rows.append(("**all**", results["aggregated"]))
     for name, agg in rows:
+        extra = ""
+        if ref:
+            extra = (f" {paper[name]:.1f}% |" if paper and name in paper else " — |")
+        if agg.get("not_run"):
+            lines.append(f"| {name} | 0 | — | not run: {agg['not_run']} | — | — |{extra}")
+            continue
         low, high = agg["wilson_95"]
         lines.append(
             f"| {name} | {agg['episodes']} | {agg['successes']} | {_pct(agg['success_rate'])} "
-            f"| {_pct(low)} – {_pct(high)} | {agg['mean_steps']:.1f} |"
+            f"| {_pct(low)} – {_pct(high)} | {agg['mean_steps']:.1f} |{extra}"
         )
+    seconds = results["aggregated"].get("agent_seconds")
+    if seconds:
+        total = sum(seconds.values()) or 1.0
+        lines += ["", "Agent time: " + ", ".join(
+            f"{k} {v:.1f} s ({100 * v / total:.0f}%)" for k, v in seconds.items())]
     return "\n".join(lines) + "\n"
 
 
@@ -381,8 +455,9 @@ def write_success_plot(path: Path, results: dict[str, Any]) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    names = list(results["per_task"])
+    names = [n for n, a in results["per_task"].items() if not a.get("not_run")]
     aggs = [results["per_task"][n] for n in names]
+    paper = (results.get("reference") or {}).get("paper_pc_success") or {}
     rates = np.array([a["success_rate"] for a in aggs])
     lows = np.array([a["wilson_95"][0] for a in aggs])
     highs = np.array([a["wilson_95"][1] for a in aggs])
@@ -395,6 +470,11 @@ def write_success_plot(path: Path, results: dict[str, Any]) -> Path:
         for xi, a in zip(x, aggs):
             ax.text(xi, min(a["wilson_95"][1] + 0.02, 1.04), f"{a['successes']}/{a['episodes']}",
                     ha="center", va="bottom", fontsize=8)
+        marked = [(xi, paper[n] / 100.0) for xi, n in zip(x, names) if n in paper]
+        if marked:
+            ax.scatter(*zip(*marked), marker="_", s=400, color="tab:red", zorder=3,
+                       label="paper")
+            ax.legend(loc="upper right", fontsize=8)
         ax.set_xticks(x, names, rotation=30 if len(names) > 2 else 0, ha="right"
                       if len(names) > 2 else "center", fontsize=8)
         ax.set_ylim(0.0, 1.1)

@@ -28,8 +28,11 @@ class Agent(Protocol):
     def act(self, obs: dict[str, Any]) -> np.ndarray: ...
 
 
-AgentFactory = Callable[["gym.Env", int], Agent]
-"""``factory(env, seed) -> Agent``; the env is already built (its action space is known)."""
+AgentFactory = Callable[..., Agent]
+"""``factory(env, seed, **options) -> Agent``; the env is already built (its action space is
+known); ``options`` are the user's ``--agent-option KEY=VALUE`` strings. A factory may have an
+``observation_size(task_name)`` attribute giving the camera size it needs (None: no image),
+which the evaluator uses unless the user sets an image size."""
 
 
 @dataclass(frozen=True)
@@ -90,13 +93,30 @@ def agent_names() -> list[str]:
     return sorted({"oracle", *agents()})
 
 
-def make_agent(name: str, task: TaskSpec, env: "gym.Env", seed: int) -> Agent:
+def make_agent(name: str, task: TaskSpec, env: "gym.Env", seed: int,
+               options: dict[str, str] | None = None) -> Agent:
     """Build agent ``name`` for ``task`` on ``env``; errors list the valid names."""
     if name == "oracle":
         if task.make_oracle is None:
             raise UnknownNameError(f"task {task.name!r} has no scripted oracle")
+        if options:
+            raise ValueError(f"the oracle takes no options, got {sorted(options)}")
         return task.make_oracle(env, seed)
     table = agents()
     if name not in table:
         raise UnknownNameError(f"unknown agent {name!r}; valid agents: {', '.join(agent_names())}")
-    return table[name](env, seed)
+    return table[name](env, seed, **(options or {}))
+
+
+_NO_PREFERENCE = object()
+
+
+def agent_observation_size(name: str, task_name: str) -> Any:
+    """The image size agent ``name`` asks for on ``task_name``: (h, w), None for no image, or
+    ``NO_PREFERENCE`` when the agent does not say (then the task's own size is used)."""
+    factory = agents().get(name) if name != "oracle" else None
+    ask = getattr(factory, "observation_size", None)
+    return _NO_PREFERENCE if ask is None else ask(task_name)
+
+
+NO_PREFERENCE = _NO_PREFERENCE

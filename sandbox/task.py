@@ -82,3 +82,7 @@ class Task(ABC):
     def step_limit(self) -> int | None:
         """An episode-specific step limit (CLIPort: n_blocks + 1), or None."""
         return None
+
+    def replica(self) -> "Task":
+        """A fresh, unbound task with the same settings (for a shadow env that looks ahead)."""
+        raise NotImplementedError(f"task {self.name!r} cannot make a replica of itself")

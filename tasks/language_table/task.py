@@ -73,6 +73,9 @@ class LanguageTableTask(Task):
         self._instruction = ""
 
     # -- Task protocol -----------------------------------------------------------------------
+    def replica(self) -> "LanguageTableTask":
+        return LanguageTableTask(blocks=self.block_set, task=self.family, split=self.split)
+
     def build(self, max_render_size: tuple[int, int]) -> mujoco.MjSpec:
         return language_table_scene(self.robot, self.scene_blocks, max_render_size)
 

@@ -17,9 +17,14 @@ def lt_dataset(tmp_path_factory):
 
 
 @pytest.fixture
-def tiny_slots():
+def tiny_slots(tiny_slot_config):
     """A slot model config small enough to train a few steps in a test."""
     torch.manual_seed(0)
+    return tiny_slot_config
+
+
+@pytest.fixture(scope="session")
+def tiny_slot_config() -> SlotConfig:
     return SlotConfig(preset="tiny", crop=(0.12, 0.92, 0.0, 1.0), image_size=(16, 20),
                       cnn_channels=(8, 8), cnn_strides=(2, 1), feature_dim=8, num_slots=6,
                       slot_dim=16, slot_mlp_hidden=32, transition_heads=2, transition_mlp=32,

@@ -46,5 +46,31 @@ def test_unknown_names_list_the_valid_ones():
     with pytest.raises(KeyError, match="valid tasks: cliport-full, .*lt-block4-b2R"):
         registry.get_task("lt-block4-push")
     spec = registry.get_task("lt-block4-b2b")
-    with pytest.raises(KeyError, match="valid agents: oracle, random"):
+    with pytest.raises(KeyError, match="valid agents: gt-slots, gt-slots-state, oracle, random, slotdit, slotdit-state"):
         registry.make_agent("slotdit-xl", spec, None, 0)
+
+
+def test_snapshot_restores_an_episode_into_a_replica_env():
+    """A shadow env (the task's replica, reset with the same seed, then restored) continues the
+    real episode exactly: what the GT-slots agent relies on to look ahead."""
+    from sandbox.env import TabletopEnv
+
+    spec = registry.get_task("lt-block4-b2b")
+    env = spec.make_env(image_size=None)
+    shadow = TabletopEnv(env.unwrapped.task.replica(), image_size=None)
+    oracle = registry.make_agent("oracle", spec, env, 0)
+    obs, info = env.reset(seed=11)
+    oracle.reset(obs, info)
+    for _ in range(3):
+        obs, *_ = env.step(oracle.act(obs))
+    shadow.reset(seed=11)
+    shadow.restore(env.snapshot())
+    action = np.array([0.02, -0.01])
+    a, *_ = env.step(action)
+    b, *_ = shadow.step(action)
+    assert np.array_equal(a["effector_translation"], b["effector_translation"])
+    assert all(np.array_equal(a["state"][k]["position"], b["state"][k]["position"])
+               for k in a["state"])
+    shadow.reset(seed=12)
+    with pytest.raises(ValueError, match="seed 11 cannot be restored into .* seed 12"):
+        shadow.restore(env.snapshot())

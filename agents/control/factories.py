@@ -1,0 +1,121 @@
+"""Entry-point factories (``[project.entry-points."sandbox.agents"]``) for the SlotDiT agents:
+
+- ``slotdit``: image slots of the shipped slot model, SlotDiT on them, the IDM;
+- ``slotdit-state``: the same pipeline on privileged state slots;
+- ``gt-slots`` / ``gt-slots-state``: the oracle's true future observations instead of SlotDiT.
+
+Each is ``factory(env, seed, **options)``; options (from ``sandbox eval --agent-option``)
+override ``ControlConfig`` fields, e.g. ``sampling_steps=10`` or ``execute=4``. Each factory
+also has ``observation_size(task_name)``: the camera size its slot model was trained on, or
+None when it needs no image, which the evaluator uses unless ``--image-size`` is given.
+"""
+
+from __future__ import annotations
+
+from dataclasses import fields, replace
+from functools import lru_cache
+from pathlib import Path
+from typing import Any
+
+from agents.checkpoint import CheckpointError
+from agents.control.checkpoints import env_family, image_size, resolve, task_family
+from agents.control.observers import ImageObserver, StateObserver
+from agents.control.slotdit_agent import ControlConfig, SlotDiTAgent
+
+DEFAULTS = {"language_table": ControlConfig(mode="closed", horizon=9, execute=9),
+            "cliport": ControlConfig(mode="open", horizon=70, execute=1)}
+
+
+def control_config(family: str, options: dict[str, Any]) -> ControlConfig:
+    valid = {f.name: f.type for f in fields(ControlConfig)}
+    unknown = sorted(set(options) - set(valid))
+    if unknown:
+        raise ValueError(f"unknown agent options {unknown}; valid: {', '.join(valid)}")
+    cast = {k: (str(v) if k == "mode" else
+                None if str(v).lower() == "none" else
+                float(v) if k == "guidance_scale" else int(v)) for k, v in options.items()}
+    return replace(DEFAULTS[family], **cast)
+
+
+# Loaded once per process and shared by the episodes' agents (they keep their own state).
+@lru_cache(maxsize=8)
+def _slot_model(folder: Path):
+    from agents.slots.train import load_model
+
+    return load_model(folder)
+
+
+@lru_cache(maxsize=8)
+def _idm(folder: Path):
+    from agents.idm.train import load_idm
+
+    return load_idm(folder)
+
+
+@lru_cache(maxsize=8)
+def _predictor(folder: Path, sampling_steps: int | None):
+    from agents.slotdit.train import load_predictor
+
+    return load_predictor(folder, sampling_steps)
+
+
+def _observer(folders, latents: dict[str, Any], seed: int):
+    if latents.get("representation") == "state":
+        return StateObserver(latents["names"], latents["num_slots"])
+    if "slots" not in folders:
+        raise CheckpointError("an image-slot agent needs a 'slots' checkpoint in its index entry")
+    return ImageObserver(_slot_model(folders["slots"]), image_size(folders["slots"]), seed)
+
+
+def _check_same_latents(a: dict[str, Any], b: dict[str, Any], what: str) -> None:
+    for key in ("representation", "num_slots", "slot_dim"):
+        if a.get(key) != b.get(key):
+            raise CheckpointError(f"{what}: the predictor and the IDM were trained on different "
+                                  f"latents ({key}: {a.get(key)!r} vs {b.get(key)!r})")
+
+
+def _build(name: str, env, seed: int, options: dict[str, Any], ground_truth: bool):
+    family = env_family(env)
+    cfg = control_config(family, options)
+    folders = resolve(name, family)
+    idm = _idm(folders["idm"])
+    idm_spec = _read_latents(folders["idm"])
+    observer = _observer(folders, idm_spec, seed)
+    if ground_truth:
+        from agents.control.gt_slots import GTSlotsAgent
+        from sandbox.registry import get_task
+
+        oracle = get_task(env.unwrapped.task.name).make_oracle
+        size = observer.image_size if isinstance(observer, ImageObserver) else None
+        return GTSlotsAgent(env, observer, idm, oracle, seed, cfg, image_size=size)
+    predictor = _predictor(folders["predictor"], cfg.sampling_steps)
+    _check_same_latents(predictor.spec, idm_spec, name)
+    return SlotDiTAgent(observer, predictor, idm, env.action_space, seed, cfg)
+
+
+def _read_latents(folder) -> dict[str, Any]:
+    from agents.checkpoint import read_config
+
+    return read_config(folder, "idm").get("latents", {})
+
+
+def _size_for(name: str, task_name: str):
+    folders = resolve(name, task_family(task_name))
+    if _read_latents(folders["idm"]).get("representation") == "state":
+        return None
+    return image_size(folders["slots"])
+
+
+def _factory(name: str, ground_truth: bool):
+    def factory(env, seed: int, **options: Any):
+        return _build(name, env, seed, options, ground_truth)
+
+    factory.__name__ = f"make_{name.replace('-', '_')}_agent"
+    factory.observation_size = lambda task_name: _size_for(name, task_name)
+    return factory
+
+
+make_slotdit_agent = _factory("slotdit", ground_truth=False)
+make_slotdit_state_agent = _factory("slotdit-state", ground_truth=False)
+make_gt_slots_agent = _factory("gt-slots", ground_truth=True)
+make_gt_slots_state_agent = _factory("gt-slots-state", ground_truth=True)

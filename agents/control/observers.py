@@ -1,0 +1,111 @@
+"""Observations -> one frame of slots (S, D), keeping whatever state the encoder needs.
+
+``ImageObserver`` runs the frozen stage-1 slot model on the camera frame, frame by frame with
+its transition (the previous slots are the state), exactly as ``encode-latents`` did on the
+training videos. ``StateObserver`` arranges the privileged object states as the state-slot
+representation of ``agents.slotdit.latents`` (one slot per object on the table, then the
+effector), in the order the dataset recorded them.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Protocol
+
+import numpy as np
+import torch
+
+from agents.slotdit.latents import state_frame_slots
+
+
+class ObservationError(ValueError):
+    """An observation the observer cannot turn into slots (wrong size, missing key)."""
+
+
+class Observer(Protocol):
+    def reset(self, obs: dict[str, Any], info: dict[str, Any]) -> torch.Tensor: ...
+
+    def observe(self, obs: dict[str, Any]) -> torch.Tensor: ...
+
+
+class StateObserver:
+    """Privileged state -> state slots ``[x, y, cos yaw, sin yaw, one-hot name]``."""
+
+    needs_image = False
+
+    def __init__(self, names: list[str], num_slots: int) -> None:
+        self.names, self.num_slots = list(names), int(num_slots)
+        self.objects: list[str] = []
+
+    def reset(self, obs: dict[str, Any], info: dict[str, Any]) -> torch.Tensor:
+        objects = list(info.get("blocks_on_table", []))
+        unknown = sorted(set(objects) - set(self.names))
+        if unknown:
+            raise ObservationError(f"objects {unknown} are not among the state-slot names the "
+                                   f"checkpoint was trained on: {self.names}")
+        if len(objects) + 1 > self.num_slots:
+            raise ObservationError(f"{len(objects)} objects and the effector need "
+                                   f"{len(objects) + 1} slots; the checkpoint has "
+                                   f"{self.num_slots}")
+        self.objects = objects
+        return self.observe(obs)
+
+    def observe(self, obs: dict[str, Any]) -> torch.Tensor:
+        try:
+            state, effector = obs["state"], obs["effector_translation"]
+        except KeyError as exc:
+            raise ObservationError(f"state slots need obs[{exc.args[0]!r}]") from exc
+        pos = np.array([np.asarray(state[o]["position"], float)[:2] for o in self.objects])
+        yaw = np.array([float(state[o]["yaw"]) for o in self.objects])
+        slots = state_frame_slots(pos.reshape(-1, 2), yaw, self.objects,
+                                  np.asarray(effector, float), self.names, self.num_slots)
+        return torch.from_numpy(slots)
+
+
+class ImageObserver:
+    """Camera frame -> slots of a frozen ``SlotModel``; the previous slots are its state."""
+
+    needs_image = True
+
+    def __init__(self, model, image_size: tuple[int, int] | None, seed: int) -> None:
+        self.model = model.eval()
+        self.image_size = None if image_size is None else tuple(int(s) for s in image_size)
+        self.seed = int(seed)
+        self.prev: torch.Tensor | None = None
+        self.generator = torch.Generator()
+
+    def reset(self, obs: dict[str, Any], info: dict[str, Any]) -> torch.Tensor:
+        self.prev = None
+        self.generator.manual_seed(self.seed)
+        return self.observe(obs)
+
+    def frame(self, obs: dict[str, Any]) -> torch.Tensor:
+        if "rgb" not in obs:
+            raise ObservationError("the slot model needs camera frames, but the observation "
+                                   "has no 'rgb' (build the env with an image size)")
+        rgb = np.asarray(obs["rgb"])
+        if self.image_size is not None and tuple(rgb.shape[:2]) != self.image_size:
+            h, w = self.image_size
+            raise ObservationError(
+                f"the slot model was trained on {h}x{w} frames, got {rgb.shape[0]}x"
+                f"{rgb.shape[1]}; evaluate with --image-size {h}x{w}")
+        return torch.from_numpy(np.ascontiguousarray(rgb)).permute(2, 0, 1)[None]
+
+    @torch.no_grad()
+    def observe(self, obs: dict[str, Any]) -> torch.Tensor:
+        slots, _ = self.model.encode_step(self.frame(obs), self.prev, generator=self.generator)
+        self.prev = slots
+        return slots[0]
+
+
+def peek(observer, observations: list[dict[str, Any]]) -> torch.Tensor:
+    """Slots (N, S, D) of ``observations`` that continue from the observer's present state,
+    leaving that state as it was (for looking ahead in a shadow env)."""
+    if isinstance(observer, ImageObserver):
+        prev, out = observer.prev, []
+        try:
+            for obs in observations:
+                out.append(observer.observe(obs))
+        finally:
+            observer.prev = prev
+        return torch.stack(out)
+    return torch.stack([observer.observe(obs) for obs in observations])

@@ -1,0 +1,140 @@
+"""The SlotDiT agent: slots of the current observation -> SlotDiT's future slots -> the IDM's
+actions, executed by the env (LanguageTable's action is an end-effector delta that the
+sandbox's mink IK turns into joint targets; CLIPort's a pick and a place pose).
+
+Closed loop (LanguageTable): encode the newest observation, generate ``horizon`` (9) future
+slot sets from it, turn each consecutive pair (current, f1), (f1, f2), ... into an effector
+delta with the IDM, apply the first ``execute`` of them (all 9 by default, as in the paper),
+then re-encode and plan again, until the env reports success or the step limit. Every
+observation is encoded, also between plans, so the slot model's transition keeps its state.
+
+Open loop (CLIPort): generate ``horizon`` (70) future slot sets from the first frame, and the
+IDM maps (first, last) to one pick-and-place action, executed once.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import torch
+
+from agents.control.observers import Observer
+from sandbox.episode import instruction_text
+
+
+@dataclass(frozen=True)
+class ControlConfig:
+    mode: str = "closed"              # "closed" (LanguageTable) or "open" (CLIPort)
+    horizon: int = 9                  # future slot sets generated per plan
+    execute: int = 9                  # actions applied before re-planning (closed loop)
+    sampling_steps: int | None = None  # DDIM steps (None: the checkpoint's, 50)
+    guidance_scale: float | None = None  # None: the checkpoint's (1.5)
+
+    def __post_init__(self) -> None:
+        if self.mode not in ("closed", "open"):
+            raise ValueError(f"mode must be 'closed' or 'open', got {self.mode!r}")
+        if self.horizon < 1 or not 1 <= self.execute <= self.horizon:
+            raise ValueError(f"need horizon >= 1 and 1 <= execute <= horizon, got horizon="
+                             f"{self.horizon}, execute={self.execute}")
+
+
+class Timings:
+    """Wall seconds per stage of the agent (encode, sample, idm), summed over calls."""
+
+    def __init__(self, stages: tuple[str, ...] = ("encode", "sample", "idm")) -> None:
+        self.seconds = {s: 0.0 for s in stages}
+        self.calls = {s: 0 for s in stages}
+
+    def add(self, stage: str, start: float) -> None:
+        self.seconds[stage] += time.perf_counter() - start
+        self.calls[stage] += 1
+
+
+class SlotDiTAgent:
+    """Plans in slot space with a ``Predictor`` and acts through an ``InverseDynamics``."""
+
+    def __init__(self, observer: Observer, predictor, idm, action_space, seed: int,
+                 cfg: ControlConfig = ControlConfig()) -> None:
+        self.observer, self.predictor, self.idm = observer, predictor, idm.eval()
+        self.action_space, self.cfg = action_space, cfg
+        self.seed = int(seed)
+        self.generator = torch.Generator()
+        self.timings = Timings()
+        self.slot_history: list[torch.Tensor] = []   # observed slots, one per observation
+        self.plans: list[torch.Tensor] = []          # generated future slots, one per plan
+        self.plan_starts: list[int] = []             # the observation index each plan began at
+        self._queue: list[np.ndarray] = []
+        self._instruction = ""
+        self._observed_first = False
+
+    # -- Agent protocol ----------------------------------------------------------------------
+    def reset(self, obs: dict[str, Any], info: dict[str, Any]) -> None:
+        self.generator.manual_seed(self.seed)
+        self._instruction = instruction_text(obs.get("instruction", info.get("instruction")))
+        self.slot_history, self.plans, self.plan_starts, self._queue = [], [], [], []
+        start = time.perf_counter()
+        self.slot_history.append(self.observer.reset(obs, info))
+        self.timings.add("encode", start)
+        self._observed_first = True
+
+    def act(self, obs: dict[str, Any]) -> np.ndarray:
+        if not self._observed_first:
+            start = time.perf_counter()
+            self.slot_history.append(self.observer.observe(obs))
+            self.timings.add("encode", start)
+        self._observed_first = False
+        if not self._queue:
+            self._queue = self.plan(self.slot_history[-1])
+        return self._queue.pop(0)
+
+    # -- planning ----------------------------------------------------------------------------
+    @torch.no_grad()
+    def plan(self, current: torch.Tensor) -> list[np.ndarray]:
+        """Actions from the current slots (S, D): the first ``execute`` (closed loop) or the
+        single pick-and-place (open loop)."""
+        start = time.perf_counter()
+        future = self.predictor.rollout(current[None, None], self.cfg.horizon,
+                                        [self._instruction], self.cfg.guidance_scale,
+                                        self.generator)[0]               # (H, S, D)
+        self.timings.add("sample", start)
+        self.plans.append(future)
+        self.plan_starts.append(len(self.slot_history) - 1)
+        start = time.perf_counter()
+        if self.cfg.mode == "open":
+            pair = torch.stack([current, future[-1]])[None]              # (1, 2, S, D)
+            actions = self.idm(pair)[:, 0]
+        else:
+            seq = torch.cat([current[None], future])                     # (H + 1, S, D)
+            pairs = torch.stack([seq[:-1], seq[1:]], 1)                  # (H, 2, S, D)
+            actions = self.idm(pairs)[:, 0][: self.cfg.execute]
+        self.timings.add("idm", start)
+        out = actions.double().numpy()
+        if hasattr(self.action_space, "low") and self.cfg.mode == "closed":
+            out = np.clip(out, self.action_space.low, self.action_space.high)
+        return [a.astype(np.float32) for a in out]
+
+    # -- pictures ----------------------------------------------------------------------------
+    def video_frames(self, frames: list[np.ndarray]) -> list[np.ndarray]:
+        """The episode's frames with the observed and the predicted slot masks beside them
+        (image slots only; state-slot agents return the frames unchanged)."""
+        return slot_video(self.observer, frames, self.slot_history, self.plans, self.plan_starts)
+
+
+def slot_video(observer, frames, observed, plans, starts) -> list[np.ndarray]:
+    model = getattr(observer, "model", None)
+    if model is None or not frames or not observed:
+        return frames
+    from agents.control.video import mask_panels, side_by_side
+
+    n = min(len(frames), len(observed))
+    seen = mask_panels(model, torch.stack(observed[:n]), frames[:n])
+    predicted: list[np.ndarray | None] = [None] * len(frames)
+    for plan, t0 in zip(plans, starts):
+        idx = [t0 + 1 + k for k in range(len(plan)) if t0 + 1 + k < len(frames)]
+        if idx:
+            for i, p in zip(idx, mask_panels(model, plan[: len(idx)], [frames[i] for i in idx])):
+                predicted[i] = p
+    return side_by_side(frames, seen, predicted)

@@ -1,0 +1,182 @@
+"""The SlotDiT agents in the loop, end to end through ``sandbox eval``, with real (tiny)
+trained checkpoints shipped into a checkpoint folder: slot model, SlotDiT and IDM on image
+slots, and the same on state slots. Also: actions reach the joints through mink's IK, and
+missing, corrupt and wrong-task checkpoints give clear errors."""
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+import torch
+
+from agents.checkpoint import CheckpointError
+from agents.control.checkpoints import ENV_VAR, INDEX, resolve
+from agents.idm.model import IDMConfig
+from agents.idm.train import train_idm
+from agents.ship import ship
+from agents.slotdit.diffusion import DiffusionConfig
+from agents.slotdit.latents import encode_slots, state_slots
+from agents.slotdit.model import DiTConfig
+from agents.slotdit.train import TrainConfig, train_slotdit
+from agents.slots.train import load_model, train_slots
+from sandbox import cli
+from sandbox.evaluate import task_episode_seed
+from sandbox.registry import get_task, make_agent
+
+TINY_DIT = DiTConfig(preset="tiny", hidden=32, depth=1, heads=2, window=4)
+DIFF = DiffusionConfig(window=4, history=2, sampling_steps=2)
+TCFG = TrainConfig(steps=4, batch_size=4, val_episodes=2, val_sampling_steps=2, warmup_steps=1)
+IDM = IDMConfig(width=32, depth=1, heads=2, mlp=64)
+TASK = "lt-block4-b2b"
+
+
+@pytest.fixture(scope="module")
+def checkpoints(lt_dataset, tiny_slot_config, tmp_path_factory):
+    """A checkpoint folder with an index, as ``assets/checkpoints`` is laid out."""
+    torch.manual_seed(0)
+    work = tmp_path_factory.mktemp("runs")
+    root = tmp_path_factory.mktemp("checkpoints")
+    train_slots(tiny_slot_config, lt_dataset, work / "slots", val_every=6, ckpt_every=6,
+                val_clips=2, progress=False)
+    slots = encode_slots(load_model(work / "slots"), lt_dataset, str(work / "slots"),
+                         progress=False).save(work / "slots.safetensors")
+    state = state_slots(lt_dataset, progress=False).save(work / "state.safetensors")
+    for name, lat in (("img", slots), ("state", state)):
+        train_slotdit(lat, work / f"dit_{name}", TINY_DIT, DIFF, TCFG, val_every=4,
+                      ckpt_every=4, progress=False)
+        train_idm(lat, work / f"idm_{name}", IDM, steps=4, batch_size=8, val_every=4,
+                  progress=False)
+    for run in ("slots", "dit_img", "idm_img", "dit_state", "idm_state"):
+        ship(work / run, root / run, ["(test)"], {})
+    index = {"language_table": {
+        "slotdit": {"slots": "slots", "predictor": "dit_img", "idm": "idm_img"},
+        "gt-slots": {"slots": "slots", "idm": "idm_img"},
+        "slotdit-state": {"predictor": "dit_state", "idm": "idm_state"},
+        "gt-slots-state": {"idm": "idm_state"}}}
+    (root / INDEX).write_text(json.dumps(index))
+    return root
+
+
+def _eval(tmp_path, agent, *extra):
+    out = tmp_path / agent
+    code = cli.main(["eval", "--task", TASK, "--agent", agent, "--episodes", "1",
+                     "--max-steps", "12", "--out", str(out), "--no-progress", *extra])
+    return code, out
+
+
+@pytest.mark.parametrize("agent", ["slotdit", "slotdit-state", "gt-slots", "gt-slots-state"])
+def test_each_agent_runs_an_episode_through_the_cli(agent, checkpoints, tmp_path, monkeypatch):
+    monkeypatch.setenv(ENV_VAR, str(checkpoints))
+    code, out = _eval(tmp_path, agent, "--agent-option", "sampling_steps=2")
+    assert code == 0
+    results = json.loads((out / "results.json").read_text())
+    (entry,) = results["per_episode"]
+    assert entry["steps"] >= 1 and entry["video"]
+    meta = results["metadata"]
+    assert meta["agent_options"] == {"sampling_steps": "2"}
+    # the image agents get the camera size their slot model was trained on (the data's 96x96)
+    assert meta["image_size"] == "default"
+    seconds = results["aggregated"]["agent_seconds"]
+    assert seconds["idm"] > 0 and all(v >= 0 for v in seconds.values())
+    import av
+
+    with av.open(str(out / entry["video"])) as video:
+        frame = next(video.decode(video=0))
+    if agent in ("slotdit", "gt-slots"):      # camera | observed slot masks | predicted masks
+        assert frame.height == 96 and frame.width > 2 * 96
+    else:
+        assert (frame.height, frame.width) == (180, 320)
+
+
+def test_actions_are_effector_deltas_that_reach_the_joints_through_mink(checkpoints,
+                                                                          monkeypatch):
+    monkeypatch.setenv(ENV_VAR, str(checkpoints))
+    spec = get_task(TASK)
+    env = spec.make_env(image_size=None)
+    agent = make_agent("slotdit-state", spec, env, 0, {"sampling_steps": "2"})
+    ik = env.unwrapped.controller.ik
+    solved = []
+    original = ik.solve
+
+    def spy(pos, quat, dt):
+        solved.append(np.array(pos))
+        return original(pos, quat, dt)
+
+    monkeypatch.setattr(ik, "solve", spy)
+    obs, info = env.reset(seed=task_episode_seed(0, TASK, 0))
+    agent.reset(obs, info)
+    solved.clear()                           # reset converged the IK from the home pose
+    arm = env.unwrapped.controller.arm
+    for _ in range(5):
+        target = env.unwrapped.controller.target_xy.copy()
+        q_before = ik.q
+        action = agent.act(obs)
+        assert action.shape == (2,) and np.all(np.abs(action) <= 0.1 + 1e-6)
+        obs, *_ = env.step(action)
+        # the new target is the old one plus the delta (clipped to the board), solved by mink
+        expected = env.unwrapped.task.workspace.clip(target + action)
+        assert np.allclose(solved[-1][:2], expected, atol=1e-6)
+        q_after = ik.q
+        assert not np.allclose(q_before, q_after) or np.allclose(action, 0, atol=1e-4)
+        # the servos drove the arm's joints to the IK solution within the 10 Hz step
+        joints = env.unwrapped.data.qpos[arm.qpos_adr]
+        assert np.allclose(joints, q_after[: len(joints)], atol=0.05)
+    assert len(solved) == 5
+    env.close()
+
+
+def test_missing_corrupt_and_wrong_task_checkpoints_give_clear_errors(checkpoints, tmp_path,
+                                                                      monkeypatch, capsys):
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    monkeypatch.setenv(ENV_VAR, str(empty))
+    with pytest.raises(SystemExit) as exc:
+        _eval(tmp_path, "slotdit")
+    assert exc.value.code == 1 and "no checkpoint index" in capsys.readouterr().err
+
+    broken = tmp_path / "broken"
+    shutil.copytree(checkpoints, broken)
+    monkeypatch.setenv(ENV_VAR, str(broken))
+    weights = broken / "dit_state" / "model.safetensors"
+    weights.write_bytes(weights.read_bytes()[:100])
+    with pytest.raises(SystemExit) as exc:
+        _eval(tmp_path, "slotdit-state")
+    err = capsys.readouterr().err
+    assert exc.value.code == 1 and "cannot be read" in err and "dit_state" in err
+
+    shutil.rmtree(broken / "idm_img")
+    with pytest.raises(CheckpointError, match="idm checkpoint .* missing"):
+        resolve("slotdit", "language_table", broken)
+    with pytest.raises(CheckpointError, match="no checkpoints for agent 'slotdit' on cliport"):
+        resolve("slotdit", "cliport", broken)
+
+    manifest = broken / "idm_state" / "manifest.json"
+    manifest.write_text(json.dumps({**json.loads(manifest.read_text()), "task": "cliport-seen"}))
+    with pytest.raises(CheckpointError, match="trained on 'cliport-seen'.*cannot drive"):
+        resolve("slotdit-state", "language_table", broken)
+
+
+def test_a_suite_reports_cells_it_cannot_run(checkpoints, tmp_path, monkeypatch):
+    from sandbox.evaluate import EvalConfig, evaluate
+
+    monkeypatch.setenv(ENV_VAR, str(checkpoints))
+    cfg = EvalConfig(tasks=(TASK, "cliport-seen"), out=tmp_path / "suite",
+                     agent="slotdit-state", episodes=1, max_steps=3, video=False,
+                     progress=False, agent_options=(("sampling_steps", "2"),),
+                     suite="paper-control")
+    res = evaluate(cfg)
+    assert res["per_task"][TASK]["episodes"] == 1
+    assert "no checkpoints for agent 'slotdit-state' on cliport" in \
+        res["per_task"]["cliport-seen"]["not_run"]
+    table = (tmp_path / "suite" / "results.md").read_text()
+    assert "| cliport-seen | 0 | — | not run:" in table and "paper" in table
+
+
+def test_bad_agent_options_are_named(checkpoints, monkeypatch):
+    monkeypatch.setenv(ENV_VAR, str(checkpoints))
+    spec = get_task(TASK)
+    env = spec.make_env(image_size=None)
+    with pytest.raises(ValueError, match="unknown agent options \\['speed'\\]; valid: mode"):
+        make_agent("slotdit-state", spec, env, 0, {"speed": "2"})
+    env.close()
