@@ -164,8 +164,9 @@ class TabletopEnv(gym.Env):
 
     # -- state -----------------------------------------------------------------------------
     def snapshot(self) -> dict[str, Any]:
-        """Physics (everything integration reads: state, controls, warm start) and controller state now; ``restore`` on an env reset with the same seed
-        (so the task's sampled goal is the same) puts it in exactly this state."""
+        """Physics (all that integration reads: state, controls, warm start) and controller
+        state now; ``restore`` on an env reset with the same seed (so the task's sampled goal
+        is the same) puts it in exactly this state."""
         size = mujoco.mj_stateSize(self.model, mujoco.mjtState.mjSTATE_INTEGRATION)
         physics = np.empty(size)
         mujoco.mj_getState(self.model, self.data, physics, mujoco.mjtState.mjSTATE_INTEGRATION)
