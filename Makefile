@@ -5,7 +5,7 @@ VPY    := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 export MUJOCO_GL ?= egl
 
-.PHONY: setup demo test bench oracle-table cliport-table cliport-bench clean
+.PHONY: setup demo test bench oracle-table cliport-table cliport-bench agent-bench paper-control clean
 
 $(STAMP): pyproject.toml
 	test -x $(VPY) || $(PY) -m venv $(VENV)
@@ -16,11 +16,15 @@ $(STAMP): pyproject.toml
 
 setup: $(STAMP)
 
-# A headless oracle evaluation batch: videos, results.json, a results table and a bar chart.
+# A headless evaluation batch: the scripted oracle on five tasks, then the SlotDiT agent (the
+# shipped checkpoints) on Block-4 block-to-block with the same seeds; videos (the agent's with
+# its slot masks beside the camera), results.json, a results table and a bar chart for each.
 demo: $(STAMP)
 	$(VPY) -m sandbox eval --task lt-block4-b2b,lt-block8-b2bR,lt-block8-separate,lt-nchoosek-test-b2R,cliport-unseen \
 	  --agent oracle --episodes 6 --seed 0 --workers 2 --caption --out runs/demo
-	@cat runs/demo/results.md
+	$(VPY) -m sandbox eval --task lt-block4-b2b --agent slotdit --episodes 6 --seed 0 --workers 2 \
+	  --caption --out runs/demo-slotdit
+	@cat runs/demo/results.md runs/demo-slotdit/results.md
 
 test: $(STAMP)
 	$(VPY) -m pytest -q
@@ -40,6 +44,16 @@ cliport-table: $(STAMP)
 
 cliport-bench: $(STAMP)
 	$(VPY) bench/cliport_speed.py
+
+# SlotDiT agent throughput: steps/s, episodes/hour, the encode/sample/IDM/IK/physics split.
+agent-bench: $(STAMP)
+	$(VPY) bench/agent_speed.py --agent slotdit --episodes 4 --workers 2
+
+# The paper's robot-control grid for one agent (AGENT=slotdit, slotdit-state, gt-slots, ...).
+AGENT ?= slotdit
+paper-control: $(STAMP)
+	$(VPY) -m sandbox eval --suite paper-control --agent $(AGENT) --seed 0 --workers 2 \
+	  --out runs/paper-control-$(AGENT)
 
 clean:
 	rm -rf runs .pytest_cache

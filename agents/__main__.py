@@ -119,7 +119,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("run")
     p.add_argument("--dest", required=True, help="e.g. assets/checkpoints/slots_lt_block4_cpu")
     p.add_argument("--scores", help="JSON file of scores to record")
-    p.add_argument("--command", action="append", default=[], help="a reproducing command")
+    p.add_argument("--command", dest="commands", action="append", default=[],
+                   help="a reproducing command (repeatable)")
     p.add_argument("--dtype", default="float32", choices=["float32", "float16"])
     p.add_argument("--notes", default="")
 
@@ -137,7 +138,7 @@ def main(argv: list[str] | None = None) -> int:
         from agents.ship import ship
 
         scores = json.loads(Path(args.scores).read_text()) if args.scores else {}
-        print(ship(args.run, args.dest, args.command, scores, args.dtype, args.notes))
+        print(ship(args.run, args.dest, args.commands, scores, args.dtype, args.notes))
         return 0
 
     if args.command == "plot-curves":

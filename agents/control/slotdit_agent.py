@@ -30,6 +30,7 @@ class ControlConfig:
     mode: str = "closed"              # "closed" (LanguageTable) or "open" (CLIPort)
     horizon: int = 9                  # future slot sets generated per plan
     execute: int = 9                  # actions applied before re-planning (closed loop)
+    context: int = 1                  # observed frames given as context (the paper: 1)
     sampling_steps: int | None = None  # DDIM steps (None: the checkpoint's, 50)
     guidance_scale: float | None = None  # None: the checkpoint's (1.5)
 
@@ -39,6 +40,8 @@ class ControlConfig:
         if self.horizon < 1 or not 1 <= self.execute <= self.horizon:
             raise ValueError(f"need horizon >= 1 and 1 <= execute <= horizon, got horizon="
                              f"{self.horizon}, execute={self.execute}")
+        if self.context < 1:
+            raise ValueError(f"context must be at least 1 frame, got {self.context}")
 
 
 class Timings:
@@ -87,16 +90,17 @@ class SlotDiTAgent:
             self.timings.add("encode", start)
         self._observed_first = False
         if not self._queue:
-            self._queue = self.plan(self.slot_history[-1])
+            self._queue = self.plan(torch.stack(self.slot_history[-self.cfg.context:]))
         return self._queue.pop(0)
 
     # -- planning ----------------------------------------------------------------------------
     @torch.no_grad()
-    def plan(self, current: torch.Tensor) -> list[np.ndarray]:
-        """Actions from the current slots (S, D): the first ``execute`` (closed loop) or the
-        single pick-and-place (open loop)."""
+    def plan(self, context: torch.Tensor) -> list[np.ndarray]:
+        """Actions from the latest observed slots (C, S, D), the newest last: the first
+        ``execute`` (closed loop) or the single pick-and-place (open loop)."""
         start = time.perf_counter()
-        future = self.predictor.rollout(current[None, None], self.cfg.horizon,
+        current = context[-1]
+        future = self.predictor.rollout(context[None], self.cfg.horizon,
                                         [self._instruction], self.cfg.guidance_scale,
                                         self.generator)[0]               # (H, S, D)
         self.timings.add("sample", start)

@@ -51,13 +51,18 @@ def test_train_resume_and_score_through_the_cli(lt_dataset, tiny_slots, tmp_path
     assert 0 < scores["psnr"] < 60 and scores["clips"] == 5
     assert scores["method"].startswith("mask-supervised slots")
     assert (tmp_path / "s.png").stat().st_size > 1000
-    from agents.ship import ship
-
-    shipped = ship(out, tmp_path / "shipped", ["python -m agents train-slots ..."],
-                   {"fg_ari": scores["fg_ari"]}, dtype="float16")
+    shipped = tmp_path / "shipped"
+    (tmp_path / "scores.json").write_text(json.dumps({"fg_ari": scores["fg_ari"]}))
+    proc = subprocess.run([sys.executable, "-m", "agents", "ship", str(out), "--dest",
+                           str(shipped), "--scores", str(tmp_path / "scores.json"),
+                           "--command", "python -m agents train-slots ...", "--dtype", "float16"],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
     manifest = json.loads((shipped / "manifest.json").read_text())
     assert manifest["method"].startswith("mask-supervised slots") and manifest["trained_steps"] == 8
-    assert manifest["reproduce"] and manifest["scores"]["fg_ari"] == scores["fg_ari"]
+    assert manifest["reproduce"] == ["python -m agents train-slots ..."]
+    assert manifest["scores"]["fg_ari"] == scores["fg_ari"]
+    assert manifest["task"] == "lt-block4-b2b" and manifest["image_size"] == [96, 96]
     half = load_model(shipped)
     gen = lambda: torch.Generator().manual_seed(0)  # noqa: E731
     clip = EpisodeClips.load(lt_dataset, half.cfg, 1, progress=False).frames[0][None, :3]
