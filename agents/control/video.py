@@ -19,8 +19,8 @@ from agents.slots.pictures import colour_labels
 def mask_panels(model, slots: torch.Tensor, frames: list[np.ndarray]) -> list[np.ndarray]:
     """Slots (N, S, D) and their N camera frames -> N panels (h, w, 3) uint8: the argmax slot
     of each pixel in its colour, over the model's crop of the frame."""
-    _, masks = model.decode(slots[None])
-    ids = masks[0].argmax(1).numpy()                              # (N, h, w)
+    _, masks = model.decoder(slots)                  # alpha masks only: no image decoder
+    ids = masks.unflatten(-1, model.grid).argmax(1).numpy()       # (N, h, w)
     out = []
     for frame, lab in zip(frames, ids):
         y0, y1, x0, x1 = crop_box(model.cfg, *frame.shape[:2])
