@@ -191,9 +191,7 @@ class EpisodeRunner:
     def env(self, task: str):
         if task not in self._envs:
             size = self.image_size(task)
-            sizes = {} if size == TASK_DEFAULT else {"image_size": size}
-            if size not in (TASK_DEFAULT, None):
-                sizes["render_size"] = size
+            sizes = {} if size == TASK_DEFAULT else {"image_size": size, "render_size": size}
             self._envs[task] = get_task(task).make_env(
                 render_mode="rgb_array" if self.config.video else None,
                 max_episode_steps=self.config.max_steps, **sizes,

@@ -31,13 +31,9 @@ def checkpoint_root() -> Path:
     return Path(os.environ.get(ENV_VAR) or SHIPPED)
 
 
-def env_family(env) -> str:
-    """``language_table`` or ``cliport``: the task package the env's task comes from."""
-    module = type(env.unwrapped.task).__module__.split(".")
-    return module[1] if len(module) > 1 and module[0] == "tasks" else module[0]
-
-
 def task_family(task_name: str) -> str:
+    """``language_table`` or ``cliport``, from a registry or task name (``lt-...``,
+    ``cliport-...``)."""
     return "cliport" if task_name.startswith("cliport") else "language_table"
 
 

@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from agents.checkpoint import CheckpointError
-from agents.control.checkpoints import env_family, image_size, resolve, task_family
+from agents.control.checkpoints import image_size, resolve, task_family
 from agents.control.observers import ImageObserver, StateObserver
 from agents.control.slotdit_agent import ControlConfig, SlotDiTAgent
 
@@ -75,7 +75,7 @@ def _check_same_latents(a: dict[str, Any], b: dict[str, Any], what: str) -> None
 
 
 def _build(name: str, env, seed: int, options: dict[str, Any], ground_truth: bool):
-    family = env_family(env)
+    family = task_family(env.unwrapped.task.name)
     cfg = control_config(family, options)
     folders = resolve(name, family)
     idm = _idm(folders["idm"])
@@ -93,7 +93,8 @@ def _build(name: str, env, seed: int, options: dict[str, Any], ground_truth: boo
     return SlotDiTAgent(observer, predictor, idm, env.action_space, seed, cfg)
 
 
-def _read_latents(folder) -> dict[str, Any]:
+@lru_cache(maxsize=8)
+def _read_latents(folder: Path) -> dict[str, Any]:
     from agents.checkpoint import read_config
 
     return read_config(folder, "idm").get("latents", {})
