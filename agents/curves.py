@@ -27,15 +27,21 @@ def plot_curves(runs: dict[str, str | Path], metric: str, out: str | Path,
                 x: str = "wall_s", log: str = "val.csv", title: str = "",
                 target: float | None = None) -> Path:
     """``runs`` maps a label to a run folder; ``x`` is ``wall_s`` (plotted in minutes) or
-    ``step``. A missing metric names the columns there are."""
+    ``step``; ``metric`` is a column or a ratio of two (``mse/mse_static``), which puts runs
+    of different scales on one axis. A missing column names the columns there are."""
+    columns = metric.split("/")
+    if len(columns) > 2 or not all(columns):
+        raise ValueError(f"metric must be a column or 'a/b', got {metric!r}")
     fig, ax = plt.subplots(figsize=(6.4, 3.6), dpi=120)
     for label, folder in runs.items():
         rows = read_log(Path(folder) / log)
-        if rows and metric not in rows[0]:
-            raise ValueError(f"{folder}/{log} has no column {metric!r}; it has "
-                             f"{', '.join(rows[0])}")
+        for c in columns:
+            if rows and c not in rows[0]:
+                raise ValueError(f"{folder}/{log} has no column {c!r}; it has "
+                                 f"{', '.join(rows[0])}")
         xs = [r[x] / 60.0 if x == "wall_s" else r[x] for r in rows]
-        ax.plot(xs, [r[metric] for r in rows], marker="o", markersize=3, label=label)
+        ys = [r[columns[0]] / r[columns[1]] if len(columns) == 2 else r[metric] for r in rows]
+        ax.plot(xs, ys, marker="o", markersize=3, label=label)
     if target is not None:
         ax.axhline(target, color="grey", linestyle="--", linewidth=1, label=f"goal {target}")
     ax.set_xlabel("wall-clock minutes" if x == "wall_s" else x)

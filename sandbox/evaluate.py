@@ -38,7 +38,8 @@ import sandbox
 from sandbox.atomic import atomic_path, write_text_atomic
 from sandbox.episode import EpisodeSpec, run_episode
 from sandbox.registry import (NO_PREFERENCE, UnknownNameError, agent_names,
-                              agent_observation_size, get_task, make_agent)
+                              agent_observation_size, agent_provenance, get_task,
+                              make_agent)
 from sandbox.video import CODEC, DEFAULT_FPS, PIX_FMT, write_video
 from sandbox.wilson import wilson_interval
 
@@ -227,7 +228,9 @@ class EpisodeRunner:
             stale = out / video_name(spec.task, spec.episode, not result.success)
             stale.unlink(missing_ok=True)  # from an earlier run into the same folder
             entry["video"] = name
-        return {"entry": entry, "wall_s": result.wall_s, "agent_s": agent_s}
+        size = env.unwrapped.image_size
+        return {"entry": entry, "wall_s": result.wall_s, "agent_s": agent_s,
+                "image_size": None if size is None else list(size)}
 
     def close(self) -> None:
         for env in self._envs.values():
@@ -328,7 +331,13 @@ def evaluate(config: EvalConfig) -> dict[str, Any]:
         overall["agent_seconds"] = {k: float(sum(d["agent_s"].get(k, 0.0) for d in done))
                                     for k in stages}
     results = {
-        "metadata": run_metadata(config, date, eval_s),
+        "metadata": {**run_metadata(config, date, eval_s),
+                     # what the observations really were, after any agent's own choice
+                     "observation_sizes": {d["entry"]["task"]: d.get("image_size")
+                                           for d in done},
+                     # which weights the agent ran with (None for agents without checkpoints)
+                     "agent_checkpoints": {t: agent_provenance(config.agent, t)
+                                           for t in runnable}},
         "per_episode": per_episode,
         "per_task": per_task,
         "aggregated": overall,
@@ -412,6 +421,10 @@ def results_markdown(results: dict[str, Any]) -> str:
         f"- date: {meta['date']}, wall time: {meta['eval_s']:.1f} s, versions: "
         + ", ".join(f"{k} {v}" for k, v in meta["versions"].items() if v),
     ]
+    sizes = meta.get("observation_sizes") or {}
+    if size == TASK_DEFAULT and sizes:      # the agent may have chosen its camera size
+        lines.append("- observations: " + ", ".join(
+            f"{t} {'x'.join(map(str, s)) if s else 'no image'}" for t, s in sizes.items()))
     if meta["command"]:
         lines.append(f"- command: `{meta['command']}`")
     ref = results.get("reference")

@@ -120,3 +120,11 @@ def agent_observation_size(name: str, task_name: str) -> Any:
 
 
 NO_PREFERENCE = _NO_PREFERENCE
+
+
+def agent_provenance(name: str, task_name: str) -> dict[str, Any] | None:
+    """What agent ``name`` loads on ``task_name`` (checkpoint folders, trained steps, weight
+    hashes), for the run's metadata; None when the agent has no such record."""
+    factory = agents().get(name) if name != "oracle" else None
+    ask = getattr(factory, "provenance", None)
+    return None if ask is None else ask(task_name)

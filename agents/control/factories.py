@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from agents.checkpoint import CheckpointError
-from agents.control.checkpoints import image_size, resolve, task_family
+from agents.control.checkpoints import image_size, read_manifest, resolve, task_family
 from agents.control.observers import ImageObserver, StateObserver
 from agents.control.slotdit_agent import ControlConfig, SlotDiTAgent
 
@@ -107,12 +107,28 @@ def _size_for(name: str, task_name: str):
     return image_size(folders["slots"])
 
 
+def _provenance(name: str, task_name: str) -> dict[str, Any]:
+    """Each checkpoint the agent loads: its folder, trained steps and a hash of its weights."""
+    import hashlib
+
+    out = {}
+    for role, folder in resolve(name, task_family(task_name)).items():
+        digest = hashlib.sha256()
+        for w in sorted(folder.glob("*.safetensors")):
+            digest.update(w.read_bytes())
+        out[role] = {"folder": str(folder),
+                     "trained_steps": read_manifest(folder).get("trained_steps"),
+                     "weights_sha256": digest.hexdigest()[:16]}
+    return out
+
+
 def _factory(name: str, ground_truth: bool):
     def factory(env, seed: int, **options: Any):
         return _build(name, env, seed, options, ground_truth)
 
     factory.__name__ = f"make_{name.replace('-', '_')}_agent"
     factory.observation_size = lambda task_name: _size_for(name, task_name)
+    factory.provenance = lambda task_name: _provenance(name, task_name)
     return factory
 
 

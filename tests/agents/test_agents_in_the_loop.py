@@ -77,13 +77,18 @@ def test_each_agent_runs_an_episode_through_the_cli(agent, checkpoints, tmp_path
     assert meta["agent_options"] == {"sampling_steps": "2"}
     # the image agents get the camera size their slot model was trained on (the data's 96x96)
     assert meta["image_size"] == "default"
+    image_agent = agent in ("slotdit", "gt-slots")
+    assert meta["observation_sizes"] == {TASK: [96, 96] if image_agent else None}
+    used = meta["agent_checkpoints"][TASK]          # the run records the weights it used
+    assert set(used) == set(json.loads((checkpoints / INDEX).read_text())["language_table"][agent])
+    assert used["idm"]["trained_steps"] == 4 and len(used["idm"]["weights_sha256"]) == 16
     seconds = results["aggregated"]["agent_seconds"]
     assert seconds["idm"] > 0 and all(v >= 0 for v in seconds.values())
     import av
 
     with av.open(str(out / entry["video"])) as video:
         frame = next(video.decode(video=0))
-    if agent in ("slotdit", "gt-slots"):      # camera | observed slot masks | predicted masks
+    if image_agent:                           # camera | observed slot masks | predicted masks
         assert frame.height == 96 and frame.width > 2 * 96
     else:
         assert (frame.height, frame.width) == (180, 320)

@@ -75,6 +75,9 @@ def test_train_resume_and_score_through_the_cli(lt_dataset, tiny_slots, tmp_path
     assert png.stat().st_size > 5000
     with pytest.raises(ValueError, match="no column 'nope'"):
         plot_curves({"run": out}, "nope", tmp_path / "x.png")
+    assert plot_curves({"run": out}, "fg_ari/mbo", tmp_path / "ratio.png").stat().st_size > 5000
+    with pytest.raises(ValueError, match="no column 'nope'"):
+        plot_curves({"run": out}, "fg_ari/nope", tmp_path / "x.png")
     bad = subprocess.run([sys.executable, "-m", "agents", "eval-slots", str(tmp_path / "nope"),
                           "--data", str(lt_dataset)], capture_output=True, text=True)
     assert bad.returncode != 0 and "does not exist" in bad.stderr

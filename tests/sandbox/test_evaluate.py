@@ -159,6 +159,8 @@ def test_cli_eval_writes_results_videos_table_and_plot(one_worker_run):
     meta = results["metadata"]
     assert meta["agent"] == "random" and meta["tasks"] == [TASK] and meta["base_seed"] == 0
     assert meta["gl_backend"] == sandbox.GL_BACKEND and meta["image_size"] == "default"
+    assert meta["observation_sizes"] == {TASK: [180, 320]}  # LanguageTable's own camera size
+    assert meta["agent_checkpoints"] == {TASK: None}          # the random agent has no weights
     assert meta["versions"]["mujoco"] and meta["versions"]["mink"] and meta["date"]
     assert meta["command"].startswith("sandbox eval --task lt-block4-b2b")
     episodes = results["per_episode"]
@@ -178,6 +180,7 @@ def test_cli_eval_writes_results_videos_table_and_plot(one_worker_run):
     assert agg["mean_steps"] == pytest.approx(np.mean([e["steps"] for e in episodes]))
     table = (out / "results.md").read_text()
     assert f"| {TASK} | 2 | {agg['successes']} |" in table and "Wilson" in table
+    assert f"- observations: {TASK} 180x320" in table
     png = (out / "success.png").read_bytes()
     assert png.startswith(b"\x89PNG") and len(png) > 1000
     assert not [p for p in out.iterdir() if p.name.startswith(".")]  # no temp files left
