@@ -1,5 +1,5 @@
 """Training and scoring commands: ``python -m agents {train-slots,eval-slots,encode-latents,
-train-slotdit,train-idm,plot-curves} ...``.
+train-slotdit,train-idm,ship,plot-curves,plot-success} ...``.
 
 Training commands set glibc's malloc to keep freed memory (``MALLOC_MMAP_MAX_=0``,
 ``MALLOC_TRIM_THRESHOLD_``, ``MALLOC_TOP_PAD_``), which more than halves CPU step times of
@@ -132,6 +132,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--target", type=float, help="draw a goal line")
     p.add_argument("--title", default="")
     p.add_argument("--out", required=True, help="PNG path")
+
+    p = sub.add_parser("plot-success",
+                       help="plot eval success rates against the predictor's training steps")
+    p.add_argument("curves", nargs="+", metavar="LABEL=EVAL[@STEPS],...",
+                   help="label=comma-separated `sandbox eval` folders (@STEPS when the run "
+                        "predates its checkpoint record)")
+    p.add_argument("--target", action="append", default=[], metavar="LABEL=PERCENT")
+    p.add_argument("--title", default="")
+    p.add_argument("--out", required=True, help="PNG path")
     args = parser.parse_args(argv)
 
     if args.command == "ship":
@@ -152,6 +161,29 @@ def main(argv: list[str] | None = None) -> int:
             runs[label] = folder
         print(plot_curves(runs, args.metric, args.out, args.x, args.log, args.title,
                           args.target))
+        return 0
+
+    if args.command == "plot-success":
+        from agents.curves import eval_point, plot_success
+
+        curves, targets = {}, {}
+        for item in args.curves + args.target:
+            if "=" not in item:
+                raise SystemExit(f"expected LABEL=..., got {item!r}")
+        for item in args.curves:
+            label, folders = item.split("=", 1)
+            points = []
+            for f in folders.split(","):
+                folder, _, steps = f.partition("@")
+                try:
+                    points.append(eval_point(folder, int(steps) if steps else None))
+                except ValueError as exc:
+                    raise SystemExit(f"plot-success: {exc}") from None
+            curves[label] = points
+        for item in args.target:
+            label, value = item.split("=", 1)
+            targets[label] = float(value)
+        print(plot_success(curves, args.out, targets, args.title))
         return 0
 
     import torch

@@ -1,9 +1,11 @@
-"""Learning curves of training runs: a metric from each run's ``val.csv`` (or ``train.csv``)
-against wall-clock minutes (or steps), several runs on one matplotlib figure."""
+"""Learning curves: a metric from each training run's ``val.csv`` (or ``train.csv``)
+against wall-clock minutes (or steps), several runs on one matplotlib figure; and closed-loop
+success against the predictor's training steps, from ``sandbox eval`` folders."""
 
 from __future__ import annotations
 
 import csv
+import json
 from pathlib import Path
 
 import matplotlib
@@ -49,6 +51,56 @@ def plot_curves(runs: dict[str, str | Path], metric: str, out: str | Path,
     ax.set_title(title)
     ax.grid(alpha=0.3)
     ax.legend()
+    fig.tight_layout()
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with atomic_path(out) as tmp:
+        fig.savefig(tmp)
+    plt.close(fig)
+    return out
+
+
+def eval_point(folder: str | Path, steps: int | None = None) -> tuple[int, int, int]:
+    """(predictor training steps, successes, episodes) of one ``sandbox eval`` folder; the steps
+    come from the run's record of its checkpoints unless given (for runs made before it)."""
+    path = Path(folder) / "results.json"
+    if not path.is_file():
+        raise ValueError(f"{path} does not exist; give a `sandbox eval` output folder")
+    results = json.loads(path.read_text())
+    agg = results["aggregated"]
+    if steps is None:
+        used = [c for c in (results["metadata"].get("agent_checkpoints") or {}).values() if c]
+        found = {c["predictor"]["trained_steps"] for c in used if "predictor" in c}
+        if len(found) != 1:
+            raise ValueError(f"{path} does not record one predictor's training steps "
+                             f"(found {sorted(found)}); give them as {folder}@STEPS")
+        steps = found.pop()
+    return int(steps), int(agg["successes"]), int(agg["episodes"])
+
+
+def plot_success(curves: dict[str, list[tuple[int, int, int]]], out: str | Path,
+                 targets: dict[str, float] | None = None, title: str = "") -> Path:
+    """Success rate (with 95% Wilson intervals) against the predictor's training steps, one
+    line per agent; ``targets`` draws each agent's goal as a dashed line in its colour."""
+    from sandbox.wilson import wilson_interval
+
+    fig, ax = plt.subplots(figsize=(6.4, 3.6), dpi=120)
+    for label, points in curves.items():
+        points = sorted(points)
+        xs = [p[0] for p in points]
+        ys = [100.0 * p[1] / p[2] for p in points]
+        lo, hi = zip(*(wilson_interval(p[1], p[2]) for p in points))
+        err = [[y - 100 * a for y, a in zip(ys, lo)], [100 * b - y for y, b in zip(ys, hi)]]
+        line = ax.errorbar(xs, ys, yerr=err, marker="o", markersize=4, capsize=3,
+                           label=f"{label} ({', '.join(str(p[2]) for p in points)} episodes)")
+        if targets and label in targets:
+            ax.axhline(targets[label], color=line[0].get_color(), linestyle="--", linewidth=1)
+    ax.set_xlabel("predictor training steps")
+    ax.set_ylabel("success rate (%)")
+    ax.set_ylim(0, 100)
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
     fig.tight_layout()
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -82,6 +82,16 @@ def test_each_agent_runs_an_episode_through_the_cli(agent, checkpoints, tmp_path
     used = meta["agent_checkpoints"][TASK]          # the run records the weights it used
     assert set(used) == set(json.loads((checkpoints / INDEX).read_text())["language_table"][agent])
     assert used["idm"]["trained_steps"] == 4 and len(used["idm"]["weights_sha256"]) == 16
+    from agents.curves import eval_point, plot_success
+
+    if "predictor" in used:                        # success against the DiT's training steps
+        point = eval_point(out)
+        assert point == (4, int(entry["success"]), 1)
+        png = plot_success({agent: [point, (8, 1, 2)]}, tmp_path / "s.png", {agent: 50.0})
+        assert png.stat().st_size > 5000
+    else:
+        with pytest.raises(ValueError, match="does not record one predictor"):
+            eval_point(out)
     seconds = results["aggregated"]["agent_seconds"]
     assert seconds["idm"] > 0 and all(v >= 0 for v in seconds.values())
     import av
