@@ -110,6 +110,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--batch-size", type=int, default=64)
     p.add_argument("--lr", type=float, default=1e-4)
     p.add_argument("--val-every", type=int, default=500)
+    p.add_argument("--pairs", default="auto", choices=["auto", "consecutive", "first_last"],
+                   help="frame pairs: consecutive (LanguageTable), first and last of each "
+                        "pick-and-place (CLIPort); auto picks by the action's size")
     p.add_argument("--max-minutes", type=float)
     p.add_argument("--threads", type=int)
     p.add_argument("--no-progress", action="store_true")
@@ -268,7 +271,8 @@ def main(argv: list[str] | None = None) -> int:
 
         result = train_idm(args.latents, args.out, None, args.steps, args.batch_size, args.lr,
                            val_latents=args.val_latents, val_every=args.val_every,
-                           progress=not args.no_progress, max_minutes=args.max_minutes)
+                           progress=not args.no_progress, max_minutes=args.max_minutes,
+                           pairs=args.pairs)
         print(json.dumps(result, indent=2, default=str))
         return 0
 

@@ -1,8 +1,17 @@
 """Train the inverse dynamics model on cached latents and score it on held-out transitions.
 
-LanguageTable: every pair of consecutive frames (t, t + 1) of an episode with the action taken
-at t (the 2-D end-effector delta). The score is the held-out MSE against a mean predictor (the
-training actions' mean), as a ratio: below 1 the IDM has learned something.
+Pairs (``pairs``):
+
+- ``consecutive`` (LanguageTable): every pair of consecutive frames (t, t + 1) of an episode with
+  the action taken at t (the 2-D end-effector delta).
+- ``first_last`` (CLIPort): the first frame of each pick-and-place (the rows carrying one
+  action value) and the frame after it, where the place has settled (the next one's first, or
+  the episode's final row), with that action (pick + place; the model standardises it).
+- ``auto``: ``first_last`` when the action has 6 or more values (CLIPort's pick and place),
+  else ``consecutive``.
+
+The score is the held-out MSE against a mean predictor (the training actions' mean), as a
+ratio: below 1 the IDM has learned something.
 """
 
 from __future__ import annotations
@@ -24,22 +33,48 @@ from agents.slotdit.latents import Latents
 KIND = "idm"
 
 
-def transitions(lat: Latents) -> np.ndarray:
-    """Global frame indices t with t + 1 in the same episode."""
-    return np.concatenate([np.arange(int(lat.offsets[e]), int(lat.offsets[e + 1]) - 1)
-                           for e in range(lat.num_episodes) if lat.length(e) >= 2])
+PAIRS = ("auto", "consecutive", "first_last")
+
+
+def resolve_pairs(pairs: str, action_dim: int) -> str:
+    if pairs not in PAIRS:
+        raise ValueError(f"unknown pairs {pairs!r}; valid: {', '.join(PAIRS)}")
+    if pairs == "auto":
+        return "first_last" if action_dim >= 6 else "consecutive"
+    return pairs
+
+
+def transitions(lat: Latents, pairs: str = "consecutive") -> np.ndarray:
+    """(K, 2) global frame indices (a, b) of the IDM's input frames; the action is row a's."""
+    rows = []
+    for e in range(lat.num_episodes):
+        lo, hi = int(lat.offsets[e]), int(lat.offsets[e + 1])
+        if hi - lo < 2:
+            continue
+        if pairs == "consecutive":
+            t = np.arange(lo, hi - 1)
+            rows.append(np.stack([t, t + 1], 1))
+            continue
+        acts = lat.actions[lo:hi].numpy()
+        starts = np.r_[0, np.flatnonzero(np.any(acts[1:] != acts[:-1], axis=1)) + 1]
+        # a run's first frame, and the first frame after it: where its place has settled
+        # (the episode's last row, after the last place, starts no pair)
+        rows.append(np.stack([starts[:-1], starts[1:]], 1) + lo)
+    if not rows:
+        raise ValueError("no episode has two frames to pair")
+    return np.concatenate(rows)
 
 
 def batch(lat: Latents, idx: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
-    t = torch.as_tensor(idx)
-    slots = torch.stack([lat.slots[t], lat.slots[t + 1]], 1)
-    return slots, lat.actions[t][:, None]
+    a, b = torch.as_tensor(idx[:, 0]), torch.as_tensor(idx[:, 1])
+    slots = torch.stack([lat.slots[a], lat.slots[b]], 1)
+    return slots, lat.actions[a][:, None]
 
 
 @torch.no_grad()
 def evaluate(model: InverseDynamics, lat: Latents, mean_action: torch.Tensor,
-             chunk: int = 512) -> dict[str, float]:
-    idx = transitions(lat)
+             pairs: str = "consecutive", chunk: int = 512) -> dict[str, float]:
+    idx = transitions(lat, pairs)
     err, base = [], []
     for i in range(0, len(idx), chunk):
         slots, actions = batch(lat, idx[i:i + chunk])
@@ -70,10 +105,12 @@ def load_idm(folder: str | Path) -> InverseDynamics:
 def train_idm(latents: str | Path, out: str | Path, cfg: IDMConfig | None = None,
               steps: int = 3000, batch_size: int = 64, lr: float = 1e-4, grad_clip: float = 0.05,
               val_latents: str | Path | None = None, val_every: int = 500, seed: int = 0,
-              progress: bool = True, max_minutes: float | None = None) -> dict[str, Any]:
+              progress: bool = True, max_minutes: float | None = None,
+              pairs: str = "auto") -> dict[str, Any]:
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     lat = Latents.load(latents)
+    pairs = resolve_pairs(pairs, lat.actions.shape[1])
     if val_latents is not None:
         train, val = lat, Latents.load(val_latents)
     else:
@@ -84,9 +121,9 @@ def train_idm(latents: str | Path, out: str | Path, cfg: IDMConfig | None = None
     cfg = (cfg or IDMConfig()).with_(num_slots=s, slot_dim=d, action_dim=lat.actions.shape[1])
     torch.manual_seed(seed)
     model = InverseDynamics(cfg)
-    idx = transitions(train)
-    model.set_action_stats(train.actions[torch.as_tensor(idx)])
-    mean_action = train.actions[torch.as_tensor(idx)].mean(0)
+    idx = transitions(train, pairs)
+    model.set_action_stats(train.actions[torch.as_tensor(idx[:, 0])])
+    mean_action = train.actions[torch.as_tensor(idx[:, 0])].mean(0)
     opt = torch.optim.Adam(model.parameters(), lr=lr)
     step, wall = 0, 0.0
     state = ckpt.load_train_state(out)
@@ -95,7 +132,7 @@ def train_idm(latents: str | Path, out: str | Path, cfg: IDMConfig | None = None
         opt.load_state_dict(state["optimizer"])
         step, wall = int(state["step"]), float(state["wall_s"])
     facts = {"latents_file": str(latents), "val_latents_file": str(val_latents or "held out"),
-             "train_transitions": int(len(idx)), "lr": lr, "batch_size": batch_size,
+             "pairs": pairs, "train_transitions": int(len(idx)), "lr": lr, "batch_size": batch_size,
              "grad_clip": grad_clip, "seed": seed}
     vlog = CsvLog(out / "val.csv", ["step", "wall_s", "mse", "mean_predictor_mse", "ratio",
                                     "transitions", "train_loss"])
@@ -118,7 +155,7 @@ def train_idm(latents: str | Path, out: str | Path, cfg: IDMConfig | None = None
             bar.update(1)
             if step % val_every == 0 or step == steps:
                 model.eval()
-                last = evaluate(model, val, mean_action)
+                last = evaluate(model, val, mean_action, pairs)
                 model.train()
                 vlog.write({"step": step, "wall_s": round(wall, 1),
                             "train_loss": float(loss.detach()), **last})
@@ -129,7 +166,7 @@ def train_idm(latents: str | Path, out: str | Path, cfg: IDMConfig | None = None
                                             "wall_s": wall})
         if not last:
             model.eval()
-            last = evaluate(model, val, mean_action)
+            last = evaluate(model, val, mean_action, pairs)
         save_idm(out, model, lat.spec, **facts, steps=step, wall_s=round(wall, 1),
                  validation=last)
         ckpt.save_train_state(out, {"optimizer": opt.state_dict(), "step": step, "wall_s": wall})

@@ -81,6 +81,9 @@ class PutBlockInBowlTask(Task):
         self._instruction = ""
 
     # -- Task protocol -----------------------------------------------------------------------
+    def replica(self) -> "PutBlockInBowlTask":
+        return PutBlockInBowlTask(self.variant, self.split, self.place_yaw)
+
     def build(self, max_render_size: tuple[int, int]) -> mujoco.MjSpec:
         spec = tabletop(TabletopConfig(
             timestep_s=TIMESTEP_S, floor_friction=1.0, board=BOARD,

@@ -1,8 +1,10 @@
-"""The inverse dynamics model: shapes, the [ACT] readout, and learning actions from real
-state-slot transitions better than a mean predictor on held-out episodes."""
+"""The inverse dynamics model: shapes, the [ACT] readout, learning actions from real
+state-slot transitions better than a mean predictor on held-out episodes, and CLIPort's
+(first, last) frame pairs of each pick-and-place."""
 
 import json
 
+import numpy as np
 import pytest
 import torch
 
@@ -43,3 +45,34 @@ def test_learns_held_out_actions_better_than_the_mean(lt_dataset, tmp_path):
     meta = json.loads((tmp_path / "idm" / "config.json").read_text())
     assert meta["kind"] == "idm" and meta["validation"]["ratio"] == pytest.approx(res["ratio"])
     assert model.cfg.action_dim == 2
+
+
+def test_cliport_pairs_first_and_last_frame_of_each_pick_and_place(tmp_path):
+    """CLIPort rows carry their pick-and-place's action; the IDM sees the first frame of each
+    one and the settled frame after it, and learns the 6-D pick + place (``auto`` chooses this
+    from the action size)."""
+    from sandbox.dataset.generator import GenerateConfig, generate
+    from sandbox.dataset.reader import SandboxDataset
+
+    root = tmp_path / "cliport"
+    generate(GenerateConfig(task="cliport-seen", out=root, episodes=2, image_size=(48, 64),
+                            shard_attempts=3, progress=False))
+    lat = state_slots(root, progress=False)
+    pairs = transitions(lat, "first_last")
+    data = SandboxDataset(root)
+    expected = []
+    for e in range(data.num_episodes):       # (first row of primitive p, first row of p + 1)
+        first = np.flatnonzero(np.diff(data.table(e)["primitive_index"], prepend=-1))
+        expected += [(a, b) for a, b in zip(first[:-1] + int(lat.offsets[e]),
+                                            first[1:] + int(lat.offsets[e]))]
+    assert [tuple(p) for p in pairs.tolist()] == expected and len(expected) >= 2
+    for a, b in pairs:                       # the action held over the pick-and-place
+        assert torch.equal(lat.actions[a], lat.actions[b - 1])
+    path = lat.save(tmp_path / "lat.safetensors")
+    res = train_idm(path, tmp_path / "idm", IDMConfig(width=32, depth=1, heads=2, mlp=64),
+                    steps=4, batch_size=4, val_latents=path, val_every=4, progress=False)
+    assert res["transitions"] == len(pairs)
+    meta = json.loads((tmp_path / "idm" / "config.json").read_text())
+    assert meta["pairs"] == "first_last" and load_idm(tmp_path / "idm").cfg.action_dim == 6
+    with pytest.raises(ValueError, match="unknown pairs 'middle'; valid: auto, consecutive"):
+        train_idm(path, tmp_path / "bad", pairs="middle", progress=False)

@@ -74,3 +74,20 @@ def test_snapshot_restores_an_episode_into_a_replica_env():
     shadow.reset(seed=12)
     with pytest.raises(ValueError, match="seed 11 cannot be restored into .* seed 12"):
         shadow.restore(env.snapshot())
+
+
+def test_a_cliport_replica_reset_with_the_seed_reproduces_the_episode():
+    """CLIPort's replica (a look-ahead env for the open-loop GT agents) samples the same
+    episode from the same seed; its pick-and-place controller has no mid-episode snapshot."""
+    from sandbox.env import TabletopEnv
+
+    env = registry.get_task("cliport-unseen").make_env(image_size=None)
+    shadow = TabletopEnv(env.unwrapped.task.replica(), image_size=None)
+    assert shadow.task.name == env.unwrapped.task.name == "cliport-unseen-test"
+    a, _ = env.reset(seed=5)
+    b, _ = shadow.reset(seed=5)
+    assert a["instruction"] == b["instruction"]
+    assert all(np.array_equal(a["state"][k]["position"], b["state"][k]["position"])
+               for k in a["state"])
+    with pytest.raises(NotImplementedError, match="cannot snapshot"):
+        env.unwrapped.snapshot()
