@@ -331,13 +331,7 @@ def evaluate(config: EvalConfig) -> dict[str, Any]:
         overall["agent_seconds"] = {k: float(sum(d["agent_s"].get(k, 0.0) for d in done))
                                     for k in stages}
     results = {
-        "metadata": {**run_metadata(config, date, eval_s),
-                     # what the observations really were, after any agent's own choice
-                     "observation_sizes": {d["entry"]["task"]: d.get("image_size")
-                                           for d in done},
-                     # which weights the agent ran with (None for agents without checkpoints)
-                     "agent_checkpoints": {t: agent_provenance(config.agent, t)
-                                           for t in runnable}},
+        "metadata": run_metadata(config, date, eval_s, done, runnable),
         "per_episode": per_episode,
         "per_task": per_task,
         "aggregated": overall,
@@ -376,7 +370,8 @@ def _version(package: str) -> str | None:
         return None
 
 
-def run_metadata(config: EvalConfig, date: str, eval_s: float) -> dict[str, Any]:
+def run_metadata(config: EvalConfig, date: str, eval_s: float, done: list[dict[str, Any]],
+                 runnable: tuple[str, ...]) -> dict[str, Any]:
     argv = list(config.argv) if config.argv is not None else None
     return {
         "command": shlex.join(["sandbox", *argv]) if argv is not None else None,
@@ -401,6 +396,10 @@ def run_metadata(config: EvalConfig, date: str, eval_s: float) -> dict[str, Any]
         "versions": {"python": platform.python_version(),
                      **{p: _version(p) for p in VERSIONED_PACKAGES}},
         "platform": platform.platform(),
+        # what the observations really were, after any agent's own choice
+        "observation_sizes": {d["entry"]["task"]: d.get("image_size") for d in done},
+        # which weights the agent ran with (None for agents without checkpoints)
+        "agent_checkpoints": {t: agent_provenance(config.agent, t) for t in runnable},
     }
 
 

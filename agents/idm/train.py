@@ -128,6 +128,10 @@ def train_idm(latents: str | Path, out: str | Path, cfg: IDMConfig | None = None
     step, wall = 0, 0.0
     state = ckpt.load_train_state(out)
     if state is not None:
+        done_pairs = ckpt.read_config(out, KIND).get("pairs", "consecutive")
+        if done_pairs != pairs:
+            raise ValueError(f"{out} holds an IDM trained on {done_pairs} pairs, not {pairs}; "
+                             f"use a new --out")
         ckpt.load_weights(out, model)
         opt.load_state_dict(state["optimizer"])
         step, wall = int(state["step"]), float(state["wall_s"])

@@ -74,5 +74,7 @@ def test_cliport_pairs_first_and_last_frame_of_each_pick_and_place(tmp_path):
     assert res["transitions"] == len(pairs)
     meta = json.loads((tmp_path / "idm" / "config.json").read_text())
     assert meta["pairs"] == "first_last" and load_idm(tmp_path / "idm").cfg.action_dim == 6
+    with pytest.raises(ValueError, match="trained on first_last pairs, not consecutive"):
+        train_idm(path, tmp_path / "idm", pairs="consecutive", progress=False)
     with pytest.raises(ValueError, match="unknown pairs 'middle'; valid: auto, consecutive"):
         train_idm(path, tmp_path / "bad", pairs="middle", progress=False)

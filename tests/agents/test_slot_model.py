@@ -208,4 +208,4 @@ def test_same_seed_same_model(tiny_slots):
     b = SlotModel(tiny_slots)
     for (ka, va), (kb, vb) in zip(a.state_dict().items(), b.state_dict().items()):
         assert ka == kb and torch.equal(va, vb)
-    assert np.isfinite(sum(float(p.sum()) for p in a.parameters()))
+    assert np.isfinite(sum(float(p.detach().sum()) for p in a.parameters()))
