@@ -48,9 +48,14 @@ def plot_curves(runs: dict[str, str | Path], metric: str, out: str | Path,
         ax.axhline(target, color="grey", linestyle="--", linewidth=1, label=f"goal {target}")
     ax.set_xlabel("wall-clock minutes" if x == "wall_s" else x)
     ax.set_ylabel(metric)
+    return _finish(fig, ax, title, out)
+
+
+def _finish(fig, ax, title: str, out: str | Path, legend_size: float | None = None) -> Path:
+    """Title, grid and legend, then the figure written to ``out`` (a temporary name renamed)."""
     ax.set_title(title)
     ax.grid(alpha=0.3)
-    ax.legend()
+    ax.legend(fontsize=legend_size)
     fig.tight_layout()
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -98,13 +103,4 @@ def plot_success(curves: dict[str, list[tuple[int, int, int]]], out: str | Path,
     ax.set_xlabel("predictor training steps")
     ax.set_ylabel("success rate (%)")
     ax.set_ylim(0, 100)
-    ax.set_title(title)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    with atomic_path(out) as tmp:
-        fig.savefig(tmp)
-    plt.close(fig)
-    return out
+    return _finish(fig, ax, title, out, legend_size=8)
