@@ -111,11 +111,17 @@ def make_agent(name: str, task: TaskSpec, env: "gym.Env", seed: int,
 _NO_PREFERENCE = object()
 
 
+def _factory_hook(name: str, hook: str) -> Callable[[str], Any] | None:
+    """An optional per-task question an agent's factory answers (``observation_size``,
+    ``provenance``), or None when it has none (the oracle never does)."""
+    factory = agents().get(name) if name != "oracle" else None
+    return getattr(factory, hook, None)
+
+
 def agent_observation_size(name: str, task_name: str) -> Any:
     """The image size agent ``name`` asks for on ``task_name``: (h, w), None for no image, or
     ``NO_PREFERENCE`` when the agent does not say (then the task's own size is used)."""
-    factory = agents().get(name) if name != "oracle" else None
-    ask = getattr(factory, "observation_size", None)
+    ask = _factory_hook(name, "observation_size")
     return _NO_PREFERENCE if ask is None else ask(task_name)
 
 
@@ -125,6 +131,5 @@ NO_PREFERENCE = _NO_PREFERENCE
 def agent_provenance(name: str, task_name: str) -> dict[str, Any] | None:
     """What agent ``name`` loads on ``task_name`` (checkpoint folders, trained steps, weight
     hashes), for the run's metadata; None when the agent has no such record."""
-    factory = agents().get(name) if name != "oracle" else None
-    ask = getattr(factory, "provenance", None)
+    ask = _factory_hook(name, "provenance")
     return None if ask is None else ask(task_name)

@@ -77,8 +77,9 @@ def test_snapshot_restores_an_episode_into_a_replica_env():
 
 
 def test_a_cliport_replica_reset_with_the_seed_reproduces_the_episode():
-    """CLIPort's replica (a look-ahead env for the open-loop GT agents) samples the same
-    episode from the same seed; its pick-and-place controller has no mid-episode snapshot."""
+    """CLIPort's replica (a look-ahead env, as the GT agents use on LanguageTable) samples the
+    same episode from the same seed; its pick-and-place controller has no mid-episode
+    snapshot."""
     from sandbox.env import TabletopEnv
 
     env = registry.get_task("cliport-unseen").make_env(image_size=None)
