@@ -93,6 +93,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", required=True, help="run folder: checkpoint, logs, pictures")
     p.add_argument("--val-latents", help="validation latents (default: hold out 10%%)")
     p.add_argument("--slot-checkpoint", help="stage-1 model, to decode frames in validation")
+    p.add_argument("--init", help="fine-tune: start from this SlotDiT checkpoint's weights "
+                                  "(same architecture and latents)")
     p.add_argument("--steps", type=int, help="training steps (default 4000)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a DiT, diffusion or training field, e.g. --set hidden=256")
@@ -262,7 +264,7 @@ def main(argv: list[str] | None = None) -> int:
             raise SystemExit(f"bad SlotDiT config: {exc}") from exc
         result = train_slotdit(args.latents, args.out, cfg, dcfg, tcfg, args.slot_checkpoint,
                                args.val_latents, args.val_every, args.ckpt_every, progress=not args.no_progress,
-                               max_minutes=args.max_minutes)
+                               max_minutes=args.max_minutes, init=args.init)
         print(json.dumps(result, indent=2, default=str))
         return 0
 

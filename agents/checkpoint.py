@@ -8,6 +8,7 @@ what is missing or wrong.
 
 from __future__ import annotations
 
+import hashlib
 import json
 from pathlib import Path
 from typing import Any
@@ -20,6 +21,7 @@ from sandbox.atomic import atomic_path, write_text_atomic
 WEIGHTS = "model.safetensors"
 CONFIG = "config.json"
 TRAIN_STATE = "train_state.pt"
+MANIFEST = "manifest.json"   # written by `agents ship`
 
 
 class CheckpointError(ValueError):
@@ -81,6 +83,37 @@ def load_weights(folder: str | Path, model: torch.nn.Module, strict_prefixes: tu
         raise CheckpointError(f"checkpoint {path} does not match the model: missing "
                               f"{missing[:5]}{'...' if len(missing) > 5 else ''}, unexpected "
                               f"{unexpected[:5]}{'...' if len(unexpected) > 5 else ''}")
+
+
+def weights_digest(folder: str | Path) -> str:
+    """The first 16 hex digits of the SHA-256 of the folder's ``*.safetensors`` files."""
+    digest = hashlib.sha256()
+    for w in sorted(Path(folder).glob("*.safetensors")):
+        digest.update(w.read_bytes())
+    return digest.hexdigest()[:16]
+
+
+def lineage(meta: dict[str, Any]) -> dict[str, Any]:
+    """Steps and minutes of a run, counting those of the checkpoint it was fine-tuned from
+    (``init`` in its config: the totals recorded when the run started or, for runs that did
+    not record them, the init's manifest while its folder still holds the init's weights)."""
+    steps, minutes = meta.get("steps") or 0, round(float(meta.get("wall_s", 0.0)) / 60, 1)
+    init = meta.get("init")
+    if not init:
+        return {"trained_steps": meta.get("steps"), "training_wall_minutes": minutes}
+    if "trained_steps" not in init:
+        folder = Path(init["folder"])
+        if folder.is_dir() and weights_digest(folder) == init.get("weights_sha256") \
+                and (folder / MANIFEST).is_file():
+            before = json.loads((folder / MANIFEST).read_text())
+            init = {**init, "trained_steps": before.get("trained_steps"),
+                    "training_wall_minutes": before.get("training_wall_minutes")}
+    base_steps = init.get("trained_steps") or init.get("steps") or 0
+    base_minutes = init.get("training_wall_minutes") or 0.0
+    return {"trained_steps": base_steps + steps,
+            "training_wall_minutes": round(base_minutes + minutes, 1),
+            "fine_tuned_from": {**init, "trained_steps": base_steps,
+                                "training_wall_minutes": base_minutes, "fine_tune_steps": steps}}
 
 
 def save_train_state(folder: str | Path, state: dict[str, Any]) -> None:

@@ -13,6 +13,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
+from agents import checkpoint as ckpt  # noqa: E402
 from sandbox.atomic import atomic_path  # noqa: E402
 
 
@@ -30,7 +31,8 @@ def plot_curves(runs: dict[str, str | Path], metric: str, out: str | Path,
                 target: float | None = None) -> Path:
     """``runs`` maps a label to a run folder; ``x`` is ``wall_s`` (plotted in minutes) or
     ``step``; ``metric`` is a column or a ratio of two (``mse/mse_static``), which puts runs
-    of different scales on one axis. A missing column names the columns there are."""
+    of different scales on one axis. A missing column names the columns there are. A
+    fine-tuned run (``train-slotdit --init``) starts where its init's training ended."""
     columns = metric.split("/")
     if len(columns) > 2 or not all(columns):
         raise ValueError(f"metric must be a column or 'a/b', got {metric!r}")
@@ -41,7 +43,8 @@ def plot_curves(runs: dict[str, str | Path], metric: str, out: str | Path,
             if rows and c not in rows[0]:
                 raise ValueError(f"{folder}/{log} has no column {c!r}; it has "
                                  f"{', '.join(rows[0])}")
-        xs = [r[x] / 60.0 if x == "wall_s" else r[x] for r in rows]
+        offset = fine_tune_offset(Path(folder), x)
+        xs = [offset + (r[x] / 60.0 if x == "wall_s" else r[x]) for r in rows]
         ys = [r[columns[0]] / r[columns[1]] if len(columns) == 2 else r[metric] for r in rows]
         ax.plot(xs, ys, marker="o", markersize=3, label=label)
     if target is not None:
@@ -49,6 +52,17 @@ def plot_curves(runs: dict[str, str | Path], metric: str, out: str | Path,
     ax.set_xlabel("wall-clock minutes" if x == "wall_s" else x)
     ax.set_ylabel(metric)
     return _finish(fig, ax, title, out)
+
+
+def fine_tune_offset(folder: Path, x: str) -> float:
+    """Steps (or minutes) of training before this run, when it was fine-tuned from a checkpoint."""
+    path = folder / ckpt.CONFIG
+    if not path.is_file():
+        return 0.0
+    before = ckpt.lineage(json.loads(path.read_text())).get("fine_tuned_from")
+    if before is None:
+        return 0.0
+    return float(before["training_wall_minutes"] if x == "wall_s" else before["trained_steps"])
 
 
 def _finish(fig, ax, title: str, out: str | Path, legend_size: float | None = None) -> Path:

@@ -34,6 +34,7 @@ def ship(run: str | Path, dest: str | Path, commands: list[str], scores: dict[st
          dtype: str = "float32", notes: str = "") -> Path:
     run, dest = Path(run), Path(dest)
     meta = json.loads((run / ckpt.CONFIG).read_text())
+    lineage = ckpt.lineage(meta)      # read first: dest may be the init's own folder
     dest.mkdir(parents=True, exist_ok=True)
     state = load_file(str(run / ckpt.WEIGHTS))
     if dtype == "float16":
@@ -48,8 +49,10 @@ def ship(run: str | Path, dest: str | Path, commands: list[str], scores: dict[st
         "kind": meta["kind"], "method": meta.get("method", meta["kind"]),
         "task": source.get("task"), "image_size": source.get("image_size"),
         "dataset": source.get("dataset"),
-        "trained_steps": meta.get("steps"), "training_wall_minutes":
-            round(float(meta.get("wall_s", 0.0)) / 60, 1),
+        "trained_steps": lineage["trained_steps"],
+        "training_wall_minutes": lineage["training_wall_minutes"],
+        **({"fine_tuned_from": lineage["fine_tuned_from"]} if "fine_tuned_from" in lineage
+           else {}),
         "data": {k: v for k, v in meta.items() if "data" in k or "latents" in k or k in
                  ("train_frames", "train_episodes", "windows", "train_transitions")},
         "seed": meta.get("config", {}).get("seed", meta.get("seed", 0)),
@@ -57,5 +60,5 @@ def ship(run: str | Path, dest: str | Path, commands: list[str], scores: dict[st
         "machine": f"{platform.machine()}, 2 cores, torch {torch.__version__}",
         "date": date.today().isoformat(), "notes": notes,
     }
-    write_text_atomic(dest / "manifest.json", json.dumps(manifest, indent=2) + "\n")
+    write_text_atomic(dest / ckpt.MANIFEST, json.dumps(manifest, indent=2) + "\n")
     return dest

@@ -20,7 +20,7 @@ import os
 from pathlib import Path
 from typing import Any
 
-from agents.checkpoint import CheckpointError
+from agents.checkpoint import MANIFEST, CheckpointError
 
 SHIPPED = Path(__file__).resolve().parents[2] / "assets" / "checkpoints"
 INDEX = "agents.json"
@@ -38,7 +38,7 @@ def task_family(task_name: str) -> str:
 
 
 def read_manifest(folder: Path) -> dict[str, Any]:
-    path = folder / "manifest.json"
+    path = folder / MANIFEST
     if not path.is_file():
         return {}
     try:

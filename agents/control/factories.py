@@ -17,7 +17,7 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
-from agents.checkpoint import CheckpointError
+from agents.checkpoint import CheckpointError, weights_digest
 from agents.control.checkpoints import image_size, read_manifest, resolve, task_family
 from agents.control.observers import ImageObserver, StateObserver
 from agents.control.slotdit_agent import ControlConfig, SlotDiTAgent
@@ -109,16 +109,11 @@ def _size_for(name: str, task_name: str):
 
 def _provenance(name: str, task_name: str) -> dict[str, Any]:
     """Each checkpoint the agent loads: its folder, trained steps and a hash of its weights."""
-    import hashlib
-
     out = {}
     for role, folder in resolve(name, task_family(task_name)).items():
-        digest = hashlib.sha256()
-        for w in sorted(folder.glob("*.safetensors")):
-            digest.update(w.read_bytes())
         out[role] = {"folder": str(folder),
                      "trained_steps": read_manifest(folder).get("trained_steps"),
-                     "weights_sha256": digest.hexdigest()[:16]}
+                     "weights_sha256": weights_digest(folder)}
     return out
 
 

@@ -16,6 +16,7 @@ the checkpoint) so the diffusion sees unit-variance data.
 from __future__ import annotations
 
 import copy
+import json
 import time
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
@@ -208,12 +209,43 @@ def validate(pred: Predictor, lat: Latents, episodes: list[int], seed: int,
     return out
 
 
+def _init_meta(init: str | Path, cfg: DiTConfig, spec: dict[str, Any]) -> dict[str, Any]:
+    """The config of a checkpoint to fine-tune from, checked against this run's."""
+    meta = ckpt.read_config(init, KIND)
+    diff = sorted(k for k, v in asdict(cfg).items() if meta["config"].get(k) != v)
+    if diff:
+        raise ckpt.CheckpointError(
+            f"--init {init} is another architecture: " + ", ".join(
+                f"{k} {meta['config'].get(k)!r} there, {getattr(cfg, k)!r} here" for k in diff))
+    theirs = meta.get("latents", {})
+    for key in ("representation", "names"):
+        if theirs.get(key) != spec.get(key):
+            raise ckpt.CheckpointError(f"--init {init} was trained on latents with {key} "
+                                       f"{theirs.get(key)!r}; these have {spec.get(key)!r}")
+    return meta
+
+
+def _init_fact(init: str | Path, meta: dict[str, Any]) -> dict[str, Any]:
+    """What a fine-tuned run records of its init: where, which weights, and how much training
+    they already had (its manifest's totals when it is a shipped checkpoint)."""
+    path = Path(init) / ckpt.MANIFEST
+    totals = json.loads(path.read_text()) if path.is_file() else ckpt.lineage(meta)
+    return {"folder": str(init), "steps": meta.get("steps"),
+            "weights_sha256": ckpt.weights_digest(init),
+            "trained_steps": totals.get("trained_steps"),
+            "training_wall_minutes": totals.get("training_wall_minutes")}
+
+
 def train_slotdit(latents: str | Path, out: str | Path, cfg: DiTConfig,
                   dcfg: DiffusionConfig = DiffusionConfig(), tcfg: TrainConfig = TrainConfig(),
                   slot_checkpoint: str | Path | None = None,
                   val_latents: str | Path | None = None, val_every: int = 500,
                   ckpt_every: int = 500, log_every: int = 10, progress: bool = True,
-                  max_minutes: float | None = None) -> dict[str, Any]:
+                  max_minutes: float | None = None, init: str | Path | None = None
+                  ) -> dict[str, Any]:
+    """Train (or resume, from ``out``'s train state) a SlotDiT on cached latents. ``init``
+    fine-tunes: a SlotDiT checkpoint of the same architecture and latents whose weights and
+    latent scale the run starts from (a fresh optimiser, step 0)."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     lat = Latents.load(latents)
@@ -225,11 +257,16 @@ def train_slotdit(latents: str | Path, out: str | Path, cfg: DiTConfig,
                          f"({cfg.window}) differ")
     text = make_text_encoder(tcfg.text_encoder)
     cfg = cfg.with_(text_dim=text.dim, text_tokens=text.max_tokens)
+    init_meta = _init_meta(init, cfg, lat.spec) if init is not None else None
+    init_fact = None if init is None else _init_fact(init, init_meta)
     if (out / ckpt.CONFIG).exists():
         meta = ckpt.read_config(out, KIND)
         if meta["config"] != asdict(cfg) or meta.get("train", {}) | {"steps": tcfg.steps} != \
                 asdict(tcfg):
             raise ValueError(f"{out} holds a SlotDiT run with another config; use a new --out")
+        if meta.get("init") != init_fact:
+            raise ValueError(f"{out} holds a SlotDiT run started from {meta.get('init')}, not "
+                             f"from {init_fact}; use a new --out")
     if val_latents is not None:
         train, val = lat, Latents.load(val_latents)
         if tuple(val.slots.shape[1:]) != (s, d):
@@ -244,9 +281,13 @@ def train_slotdit(latents: str | Path, out: str | Path, cfg: DiTConfig,
     val_eps = sorted(sorted(range(val.num_episodes), key=val.length)[-n_val:])
     windows = _windows(train, cfg.window)
     latent_scale = float(1.0 / train.slots.std().clamp(min=1e-6))
+    if init_meta is not None:                  # the weights were trained at the init's scale
+        latent_scale = float(init_meta["latent_scale"])
     cache = TextCache(text, train.instructions + val.instructions)
     torch.manual_seed(tcfg.seed)
     net = SlotDiT(cfg)
+    if init is not None:
+        ckpt.load_weights(init, net)           # the init's EMA weights start both copies
     ema = copy.deepcopy(net).requires_grad_(False)
     diffusion = Diffusion(dcfg)
     opt = torch.optim.AdamW(net.parameters(), lr=tcfg.lr, weight_decay=0.0)
@@ -264,7 +305,8 @@ def train_slotdit(latents: str | Path, out: str | Path, cfg: DiTConfig,
         slot_model = load_model(slot_checkpoint)
     facts = {"latents_file": str(latents), "val_latents_file": str(val_latents or "held out"),
              "train_episodes": train.num_episodes,
-             "val_episodes": n_val, "windows": int(len(windows)), "train": asdict(tcfg)}
+             "val_episodes": n_val, "windows": int(len(windows)), "train": asdict(tcfg),
+             "init": init_fact}
     val_pred = Predictor(ema, Diffusion(replace(dcfg, sampling_steps=tcfg.val_sampling_steps)),
                          text, latent_scale, lat.spec)
     log = CsvLog(out / "train.csv", ["step", "wall_s", "lr", "loss"])

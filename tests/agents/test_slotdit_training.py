@@ -95,3 +95,49 @@ def test_train_resume_and_rollout_from_the_checkpoint(lt_dataset, tmp_path):
                            "--set", "nonsense=1", "--no-progress"],
                           capture_output=True, text=True, timeout=300)
     assert proc.returncode != 0 and "unknown setting 'nonsense'" in proc.stderr
+
+
+def test_fine_tuning_starts_from_the_init_checkpoint(lt_dataset, tmp_path):
+    from safetensors.torch import load_file
+
+    from agents.checkpoint import CheckpointError, weights_digest
+    from agents.ship import ship
+
+    lat_path = state_slots(lt_dataset, progress=False).save(tmp_path / "state.safetensors")
+    tcfg = TrainConfig(steps=3, batch_size=4, val_episodes=2, val_sampling_steps=2,
+                       warmup_steps=1)
+    train_slotdit(lat_path, tmp_path / "a", TINY, DIFF, tcfg, progress=False)
+    shipped = ship(tmp_path / "a", tmp_path / "shipped", ["(test)"], {})
+    frozen = TrainConfig(**{**tcfg.__dict__, "lr": 0.0, "seed": 1})   # lr 0: nothing moves
+    train_slotdit(lat_path, tmp_path / "b", TINY, DIFF, frozen, progress=False, init=shipped)
+    train_slotdit(lat_path, tmp_path / "c", TINY, DIFF, frozen, progress=False)
+    a, b, c = (load_file(str(tmp_path / r / "model.safetensors")) for r in "abc")
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    assert not all(torch.equal(a[k], c[k]) for k in a)       # a fresh start is another net
+    meta_a, meta_b = (json.loads((tmp_path / r / "config.json").read_text()) for r in "ab")
+    assert meta_b["latent_scale"] == meta_a["latent_scale"]
+    assert meta_b["init"] == {"folder": str(shipped), "steps": 3,
+                              "weights_sha256": weights_digest(shipped), "trained_steps": 3,
+                              "training_wall_minutes": meta_b["init"]["training_wall_minutes"]}
+    # shipped over its own init, the manifest counts the steps of both
+    ship(tmp_path / "b", shipped, ["(test)"], {})
+    manifest = json.loads((shipped / "manifest.json").read_text())
+    assert manifest["trained_steps"] == 6
+    assert manifest["fine_tuned_from"]["trained_steps"] == 3
+    assert manifest["fine_tuned_from"]["fine_tune_steps"] == 3
+    ship(tmp_path / "b", shipped, ["(test)"], {})       # again: the init is gone, still 6
+    assert json.loads((shipped / "manifest.json").read_text())["trained_steps"] == 6
+    train_slotdit(lat_path, tmp_path / "e", TINY, DIFF, frozen, progress=False,
+                  init=tmp_path / "b")                          # from an unshipped run
+    assert json.loads((tmp_path / "e" / "config.json").read_text())["init"]["trained_steps"] == 6
+    from agents.curves import fine_tune_offset, plot_curves
+
+    assert fine_tune_offset(tmp_path / "b", "step") == 3          # b's curve continues a's
+    assert fine_tune_offset(tmp_path / "a", "step") == 0
+    assert plot_curves({"a": tmp_path / "a", "b": tmp_path / "b"}, "mse", tmp_path / "c.png",
+                       x="step").is_file()
+    with pytest.raises(CheckpointError, match="hidden 32 there, 48 here"):
+        train_slotdit(lat_path, tmp_path / "d", TINY.with_(hidden=48), DIFF, tcfg,
+                      progress=False, init=tmp_path / "a")
+    with pytest.raises(ValueError, match="started from"):      # resume keeps its init
+        train_slotdit(lat_path, tmp_path / "b", TINY, DIFF, frozen, progress=False)
