@@ -95,19 +95,11 @@ def weights_digest(folder: str | Path) -> str:
 
 def lineage(meta: dict[str, Any]) -> dict[str, Any]:
     """Steps and minutes of a run, counting those of the checkpoint it was fine-tuned from
-    (``init`` in its config: the totals recorded when the run started or, for runs that did
-    not record them, the init's manifest while its folder still holds the init's weights)."""
+    (``init`` in its config records how much training that checkpoint already had)."""
     steps, minutes = meta.get("steps") or 0, round(float(meta.get("wall_s", 0.0)) / 60, 1)
     init = meta.get("init")
     if not init:
         return {"trained_steps": meta.get("steps"), "training_wall_minutes": minutes}
-    if "trained_steps" not in init:
-        folder = Path(init["folder"])
-        if folder.is_dir() and weights_digest(folder) == init.get("weights_sha256") \
-                and (folder / MANIFEST).is_file():
-            before = json.loads((folder / MANIFEST).read_text())
-            init = {**init, "trained_steps": before.get("trained_steps"),
-                    "training_wall_minutes": before.get("training_wall_minutes")}
     base_steps = init.get("trained_steps") or init.get("steps") or 0
     base_minutes = init.get("training_wall_minutes") or 0.0
     return {"trained_steps": base_steps + steps,
