@@ -16,7 +16,6 @@ the checkpoint) so the diffusion sees unit-variance data.
 from __future__ import annotations
 
 import copy
-import json
 import time
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
@@ -227,9 +226,8 @@ def _init_meta(init: str | Path, cfg: DiTConfig, spec: dict[str, Any]) -> dict[s
 
 def _init_fact(init: str | Path, meta: dict[str, Any]) -> dict[str, Any]:
     """What a fine-tuned run records of its init: where, which weights, and how much training
-    they already had (its manifest's totals when it is a shipped checkpoint)."""
-    path = Path(init) / ckpt.MANIFEST
-    totals = json.loads(path.read_text()) if path.is_file() else ckpt.lineage(meta)
+    they already had (counted from the init's own config, as its shipped manifest is)."""
+    totals = ckpt.lineage(meta)
     return {"folder": str(init), "steps": meta.get("steps"),
             "weights_sha256": ckpt.weights_digest(init),
             "trained_steps": totals.get("trained_steps"),
