@@ -142,7 +142,8 @@ def main(argv: list[str] | None = None) -> int:
                        help="plot eval success rates against the predictor's training steps")
     p.add_argument("curves", nargs="+", metavar="LABEL=EVAL[@STEPS],...",
                    help="label=comma-separated `sandbox eval` folders (@STEPS when the run "
-                        "predates its checkpoint record)")
+                        "predates its checkpoint record) or recorded results "
+                        "SUCCESSES/EPISODES@STEPS")
     p.add_argument("--target", action="append", default=[], metavar="LABEL=PERCENT")
     p.add_argument("--title", default="")
     p.add_argument("--out", required=True, help="PNG path")
@@ -169,7 +170,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0
 
     if args.command == "plot-success":
-        from agents.curves import eval_point, plot_success
+        from agents.curves import parse_point, plot_success
 
         curves, targets = {}, {}
         for item in args.curves + args.target:
@@ -179,9 +180,8 @@ def main(argv: list[str] | None = None) -> int:
             label, folders = item.split("=", 1)
             points = []
             for f in folders.split(","):
-                folder, _, steps = f.partition("@")
                 try:
-                    points.append(eval_point(folder, int(steps) if steps else None))
+                    points.append(parse_point(f))
                 except ValueError as exc:
                     raise SystemExit(f"plot-success: {exc}") from None
             curves[label] = points

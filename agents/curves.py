@@ -1,6 +1,7 @@
 """Learning curves: a metric from each training run's ``val.csv`` (or ``train.csv``)
 against wall-clock minutes (or steps), several runs on one matplotlib figure; and closed-loop
-success against the predictor's training steps, from ``sandbox eval`` folders."""
+success against the predictor's training steps, from ``sandbox eval`` folders or recorded
+results."""
 
 from __future__ import annotations
 
@@ -95,6 +96,23 @@ def eval_point(folder: str | Path, steps: int | None = None) -> tuple[int, int, 
                              f"(found {sorted(found)}); give them as {folder}@STEPS")
         steps = found.pop()
     return int(steps), int(agg["successes"]), int(agg["episodes"])
+
+
+def parse_point(item: str) -> tuple[int, int, int]:
+    """One point of ``plot-success``: a ``sandbox eval`` folder (``FOLDER`` or
+    ``FOLDER@STEPS``), or a recorded result ``SUCCESSES/EPISODES@STEPS`` (as the README's
+    tables give it, for an eval whose folder is not at hand)."""
+    where, _, steps = item.partition("@")
+    if steps and not steps.isdigit():
+        raise ValueError(f"{item!r}: the steps after '@' must be a whole number, got {steps!r}")
+    if "/" in where and not Path(where).exists():
+        succ, _, eps = where.partition("/")
+        if not (succ.isdigit() and eps.isdigit() and steps):
+            raise ValueError(f"{item!r} is neither an eval folder nor SUCCESSES/EPISODES@STEPS")
+        if int(eps) < 1 or int(succ) > int(eps):
+            raise ValueError(f"{item!r}: need 0 <= successes <= episodes and episodes >= 1")
+        return int(steps), int(succ), int(eps)
+    return eval_point(where, int(steps) if steps else None)
 
 
 def plot_success(curves: dict[str, list[tuple[int, int, int]]], out: str | Path,

@@ -82,11 +82,16 @@ def test_each_agent_runs_an_episode_through_the_cli(agent, checkpoints, tmp_path
     used = meta["agent_checkpoints"][TASK]          # the run records the weights it used
     assert set(used) == set(json.loads((checkpoints / INDEX).read_text())["language_table"][agent])
     assert used["idm"]["trained_steps"] == 4 and len(used["idm"]["weights_sha256"]) == 16
-    from agents.curves import eval_point, plot_success
+    from agents.curves import eval_point, parse_point, plot_success
 
     if "predictor" in used:                        # success against the DiT's training steps
         point = eval_point(out)
         assert point == (4, int(entry["success"]), 1)
+        assert parse_point(str(out)) == point and parse_point(f"{out}@9") == (9, *point[1:])
+        assert parse_point("13/200@11103") == (11103, 13, 200)   # a result from a table
+        for bad in ("13/200", "201/200@5", "a/b@5", "13/200@x"):
+            with pytest.raises(ValueError, match="SUCCESSES/EPISODES@STEPS|successes|whole"):
+                parse_point(bad)
         png = plot_success({agent: [point, (8, 1, 2)]}, tmp_path / "s.png", {agent: 50.0})
         assert png.stat().st_size > 5000
     else:
