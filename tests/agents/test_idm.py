@@ -37,7 +37,7 @@ def test_learns_held_out_actions_better_than_the_mean(lt_dataset, tmp_path):
     train = lat.split([0, 1, 2, 3, 4]).save(tmp_path / "train.safetensors")
     val = lat.split([5]).save(tmp_path / "val.safetensors")
     res = train_idm(train, tmp_path / "idm", IDMConfig(width=64, depth=2, heads=4, mlp=128),
-                    steps=300, batch_size=32, lr=1e-3, val_latents=val, val_every=100,
+                    steps=600, batch_size=32, lr=1e-3, val_latents=val, val_every=200,
                     progress=False)
     assert res["transitions"] == len(transitions(Latents.load(val)))
     assert res["ratio"] < 0.5, res
