@@ -1,5 +1,5 @@
 """Training and scoring commands: ``python -m agents {train-slots,eval-slots,encode-latents,
-train-slotdit,train-idm,ship,plot-curves,plot-success} ...``.
+train-slotdit,imagine-latents,train-idm,ship,plot-curves,plot-success} ...``.
 
 Training commands set glibc's malloc to keep freed memory (``MALLOC_MMAP_MAX_=0``,
 ``MALLOC_TRIM_THRESHOLD_``, ``MALLOC_TOP_PAD_``), which more than halves CPU step times of
@@ -17,7 +17,7 @@ from pathlib import Path
 
 MALLOC_ENV = {"MALLOC_MMAP_MAX_": "0", "MALLOC_TRIM_THRESHOLD_": "100000000000",
               "MALLOC_TOP_PAD_": "1000000000"}
-TRAINING = ("train-slots", "train-slotdit", "encode-latents", "train-idm")
+TRAINING = ("train-slots", "train-slotdit", "encode-latents", "imagine-latents", "train-idm")
 
 
 def _tune_malloc(argv: list[str]) -> None:
@@ -104,9 +104,26 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--threads", type=int)
     p.add_argument("--no-progress", action="store_true")
     p.add_argument("--no-malloc-tuning", action="store_true")
+    p = sub.add_parser("imagine-latents",
+                       help="SlotDiT's plans from frames of a latents file, with the actions "
+                            "really taken, for training the IDM on predicted slots")
+    p.add_argument("--latents", required=True, help="true latents to start plans from")
+    p.add_argument("--predictor", required=True, help="a SlotDiT checkpoint folder")
+    p.add_argument("--out", required=True)
+    p.add_argument("--plans", type=int, required=True)
+    p.add_argument("--horizon", type=int, default=9)
+    p.add_argument("--sampling-steps", type=int, default=10,
+                   help="DDIM steps, as the agent will use (default 10)")
+    p.add_argument("--batch-size", type=int, default=128)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--threads", type=int)
+    p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--no-malloc-tuning", action="store_true")
     p = sub.add_parser("train-idm", help="train the inverse dynamics model on cached latents")
-    p.add_argument("--latents", required=True)
-    p.add_argument("--val-latents", help="validation latents (default: hold out 10%%)")
+    p.add_argument("--latents", required=True, nargs="+",
+                   help="one or more latents files (e.g. true and imagined), sampled together")
+    p.add_argument("--val-latents", nargs="+", help="validation latents (default: hold out 10%%)")
+    p.add_argument("--init", help="an IDM checkpoint to fine-tune from")
     p.add_argument("--out", required=True)
     p.add_argument("--steps", type=int, default=3000)
     p.add_argument("--batch-size", type=int, default=64)
@@ -274,8 +291,21 @@ def main(argv: list[str] | None = None) -> int:
         result = train_idm(args.latents, args.out, None, args.steps, args.batch_size, args.lr,
                            val_latents=args.val_latents, val_every=args.val_every,
                            progress=not args.no_progress, max_minutes=args.max_minutes,
-                           pairs=args.pairs)
+                           pairs=args.pairs, init=args.init)
         print(json.dumps(result, indent=2, default=str))
+        return 0
+
+    if args.command == "imagine-latents":
+        from agents.checkpoint import CheckpointError
+        from agents.idm.imagined import imagine_file
+
+        try:
+            lat = imagine_file(args.latents, args.predictor, args.out, args.plans, args.horizon,
+                               args.sampling_steps, args.seed, args.batch_size,
+                               progress=not args.no_progress)
+        except (CheckpointError, ValueError, FileNotFoundError) as exc:
+            raise SystemExit(str(exc)) from exc
+        print(f"{lat.num_episodes} plans of {args.horizon} frames -> {args.out}")
         return 0
 
     if args.command == "eval-slots":

@@ -108,6 +108,33 @@ def lineage(meta: dict[str, Any]) -> dict[str, Any]:
                                 "training_wall_minutes": base_minutes, "fine_tune_steps": steps}}
 
 
+def read_init(init: str | Path, kind: str, config: dict[str, Any], spec: dict[str, Any],
+              keys: tuple[str, ...] = ("representation", "names")) -> dict[str, Any]:
+    """The config of a checkpoint to fine-tune from, checked against this run's architecture
+    (``config``) and latents (``spec``, on ``keys``)."""
+    meta = read_config(init, kind)
+    diff = sorted(k for k, v in config.items() if meta["config"].get(k) != v)
+    if diff:
+        raise CheckpointError(f"--init {init} is another architecture: " + ", ".join(
+            f"{k} {meta['config'].get(k)!r} there, {config[k]!r} here" for k in diff))
+    theirs = meta.get("latents", {})
+    for key in keys:
+        if theirs.get(key) != spec.get(key):
+            raise CheckpointError(f"--init {init} was trained on latents with {key} "
+                                  f"{theirs.get(key)!r}; these have {spec.get(key)!r}")
+    return meta
+
+
+def init_fact(init: str | Path, meta: dict[str, Any]) -> dict[str, Any]:
+    """What a fine-tuned run records of its init: where, which weights, and how much training
+    they already had (counted from the init's own config, as its shipped manifest is)."""
+    totals = lineage(meta)
+    return {"folder": str(init), "steps": meta.get("steps"),
+            "weights_sha256": weights_digest(init),
+            "trained_steps": totals.get("trained_steps"),
+            "training_wall_minutes": totals.get("training_wall_minutes")}
+
+
 def save_train_state(folder: str | Path, state: dict[str, Any]) -> None:
     with atomic_path(Path(folder) / TRAIN_STATE) as tmp:
         torch.save(state, tmp)

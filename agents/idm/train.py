@@ -102,27 +102,51 @@ def load_idm(folder: str | Path) -> InverseDynamics:
     return model.eval()
 
 
-def train_idm(latents: str | Path, out: str | Path, cfg: IDMConfig | None = None,
-              steps: int = 3000, batch_size: int = 64, lr: float = 1e-4, grad_clip: float = 0.05,
-              val_latents: str | Path | None = None, val_every: int = 500, seed: int = 0,
-              progress: bool = True, max_minutes: float | None = None,
-              pairs: str = "auto") -> dict[str, Any]:
+def _held_out(lat: Latents) -> tuple[Latents, Latents]:
+    k = max(1, lat.num_episodes // 10)
+    return (lat.split(list(range(lat.num_episodes - k))),
+            lat.split(list(range(lat.num_episodes - k, lat.num_episodes))))
+
+
+def _init_from(model: InverseDynamics, init: str | Path, spec: dict[str, Any]) -> dict[str, Any]:
+    """Load the weights (and action statistics) of an IDM to fine-tune, checked against this
+    run's architecture and latents."""
+    meta = ckpt.read_init(init, KIND, asdict(model.cfg), spec,
+                          ("representation", "names", "num_slots", "slot_dim"))
+    ckpt.load_weights(init, model)
+    return ckpt.init_fact(init, meta)
+
+
+def train_idm(latents: str | Path | list[str | Path], out: str | Path,
+              cfg: IDMConfig | None = None, steps: int = 3000, batch_size: int = 64,
+              lr: float = 1e-4, grad_clip: float = 0.05,
+              val_latents: str | Path | list[str | Path] | None = None, val_every: int = 500,
+              seed: int = 0, progress: bool = True, max_minutes: float | None = None,
+              pairs: str = "auto", init: str | Path | None = None) -> dict[str, Any]:
+    """Train (or, with ``init``, fine-tune) an IDM. ``latents`` may be several files, e.g. the
+    dataset's true latents and ``imagine-latents`` plans made from them; transitions are drawn
+    uniformly from all of them. Without ``val_latents`` the last 10% of each file's episodes are
+    held out."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    lat = Latents.load(latents)
+    files = [latents] if isinstance(latents, (str, Path)) else list(latents)
+    parts = [Latents.load(f) for f in files]
+    lat = Latents.concat(parts)
     pairs = resolve_pairs(pairs, lat.actions.shape[1])
     if val_latents is not None:
-        train, val = lat, Latents.load(val_latents)
+        vfiles = [val_latents] if isinstance(val_latents, (str, Path)) else list(val_latents)
+        train, val = lat, Latents.concat([Latents.load(f) for f in vfiles])
     else:
-        k = max(1, lat.num_episodes // 10)
-        train = lat.split(list(range(lat.num_episodes - k)))
-        val = lat.split(list(range(lat.num_episodes - k, lat.num_episodes)))
+        splits = [_held_out(p) for p in parts]
+        train = Latents.concat([t for t, _ in splits])
+        val = Latents.concat([v for _, v in splits])
     s, d = lat.slots.shape[1:]
     cfg = (cfg or IDMConfig()).with_(num_slots=s, slot_dim=d, action_dim=lat.actions.shape[1])
     torch.manual_seed(seed)
     model = InverseDynamics(cfg)
     idx = transitions(train, pairs)
     model.set_action_stats(train.actions[torch.as_tensor(idx[:, 0])])
+    init_fact = _init_from(model, init, lat.spec) if init is not None else None
     mean_action = train.actions[torch.as_tensor(idx[:, 0])].mean(0)
     opt = torch.optim.Adam(model.parameters(), lr=lr)
     step, wall = 0, 0.0
@@ -132,12 +156,18 @@ def train_idm(latents: str | Path, out: str | Path, cfg: IDMConfig | None = None
         if done_pairs != pairs:
             raise ValueError(f"{out} holds an IDM trained on {done_pairs} pairs, not {pairs}; "
                              f"use a new --out")
+        if ckpt.read_config(out, KIND).get("init") != init_fact:
+            raise ValueError(f"{out} was fine-tuned from another init than {init}; use a new "
+                             f"--out")
         ckpt.load_weights(out, model)
         opt.load_state_dict(state["optimizer"])
         step, wall = int(state["step"]), float(state["wall_s"])
-    facts = {"latents_file": str(latents), "val_latents_file": str(val_latents or "held out"),
+    facts = {"latents_file": ",".join(map(str, files)),
+             "val_latents_file": (",".join(map(str, vfiles)) if val_latents is not None
+                                  else "held out"),
              "pairs": pairs, "train_transitions": int(len(idx)), "lr": lr, "batch_size": batch_size,
-             "grad_clip": grad_clip, "seed": seed}
+             "grad_clip": grad_clip, "seed": seed,
+             **({"init": init_fact} if init_fact else {})}
     vlog = CsvLog(out / "val.csv", ["step", "wall_s", "mse", "mean_predictor_mse", "ratio",
                                     "transitions", "train_loss"])
     last: dict[str, Any] = {}

@@ -85,6 +85,21 @@ class Latents:
         return Latents(cat(self.slots), offsets, cat(self.actions), cat(self.effector),
                        [self.instructions[e] for e in episodes], dict(self.spec))
 
+    @classmethod
+    def concat(cls, parts: list["Latents"]) -> "Latents":
+        """The episodes of several latents files of one slot layout, in order; the first's
+        spec."""
+        shapes = {tuple(p.slots.shape[1:]) + tuple(p.actions.shape[1:]) for p in parts}
+        if len(shapes) != 1:
+            raise ValueError(f"latents of different layouts (slots, slot values, action "
+                             f"values): {sorted(shapes)}")
+        lengths = np.concatenate([np.diff(p.offsets.numpy()) for p in parts])
+        offsets = torch.tensor(np.concatenate([[0], np.cumsum(lengths)]), dtype=torch.int64)
+        return Latents(torch.cat([p.slots for p in parts]), offsets,
+                       torch.cat([p.actions for p in parts]),
+                       torch.cat([p.effector for p in parts]),
+                       [t for p in parts for t in p.instructions], dict(parts[0].spec))
+
 
 def _episode_rows(data: SandboxDataset, e: int) -> tuple[np.ndarray, np.ndarray]:
     table = data.table(e)

@@ -208,32 +208,6 @@ def validate(pred: Predictor, lat: Latents, episodes: list[int], seed: int,
     return out
 
 
-def _init_meta(init: str | Path, cfg: DiTConfig, spec: dict[str, Any]) -> dict[str, Any]:
-    """The config of a checkpoint to fine-tune from, checked against this run's."""
-    meta = ckpt.read_config(init, KIND)
-    diff = sorted(k for k, v in asdict(cfg).items() if meta["config"].get(k) != v)
-    if diff:
-        raise ckpt.CheckpointError(
-            f"--init {init} is another architecture: " + ", ".join(
-                f"{k} {meta['config'].get(k)!r} there, {getattr(cfg, k)!r} here" for k in diff))
-    theirs = meta.get("latents", {})
-    for key in ("representation", "names"):
-        if theirs.get(key) != spec.get(key):
-            raise ckpt.CheckpointError(f"--init {init} was trained on latents with {key} "
-                                       f"{theirs.get(key)!r}; these have {spec.get(key)!r}")
-    return meta
-
-
-def _init_fact(init: str | Path, meta: dict[str, Any]) -> dict[str, Any]:
-    """What a fine-tuned run records of its init: where, which weights, and how much training
-    they already had (counted from the init's own config, as its shipped manifest is)."""
-    totals = ckpt.lineage(meta)
-    return {"folder": str(init), "steps": meta.get("steps"),
-            "weights_sha256": ckpt.weights_digest(init),
-            "trained_steps": totals.get("trained_steps"),
-            "training_wall_minutes": totals.get("training_wall_minutes")}
-
-
 def train_slotdit(latents: str | Path, out: str | Path, cfg: DiTConfig,
                   dcfg: DiffusionConfig = DiffusionConfig(), tcfg: TrainConfig = TrainConfig(),
                   slot_checkpoint: str | Path | None = None,
@@ -255,8 +229,8 @@ def train_slotdit(latents: str | Path, out: str | Path, cfg: DiTConfig,
                          f"({cfg.window}) differ")
     text = make_text_encoder(tcfg.text_encoder)
     cfg = cfg.with_(text_dim=text.dim, text_tokens=text.max_tokens)
-    init_meta = _init_meta(init, cfg, lat.spec) if init is not None else None
-    init_fact = None if init is None else _init_fact(init, init_meta)
+    init_meta = None if init is None else ckpt.read_init(init, KIND, asdict(cfg), lat.spec)
+    init_fact = None if init is None else ckpt.init_fact(init, init_meta)
     if (out / ckpt.CONFIG).exists():
         meta = ckpt.read_config(out, KIND)
         if meta["config"] != asdict(cfg) or meta.get("train", {}) | {"steps": tcfg.steps} != \
