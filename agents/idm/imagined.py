@@ -8,8 +8,12 @@ so its per-step actions from plans are barely better than the mean action. ``ima
 ``plans`` random start frames t of a latents file, rolls the predictor out ``horizon`` frames
 from the slots at t, exactly as the agent does (one context frame, the same DDIM steps), and
 stores each plan as a short episode: the observed frame, then the generated ones, with the
-dataset's actions a_t .. a_{t+horizon-1} (the last row repeats the final action, as a dataset
-episode's does). The result is a ``Latents``; ``train-idm`` takes it beside the true latents.
+dataset's rows t .. t+horizon of actions and effector positions (the IDM pairs use a_t ..
+a_{t+horizon-1}). The result is a ``Latents``; ``train-idm`` takes it beside the true latents.
+
+Measured on Block-4 b2b with the image-slot cpu checkpoints (README, robot control): the IDM's
+per-step error on plans fell to 0.71 of the mean action's (from 0.99), but closed-loop success
+did not rise (5.0% against 10.0%), so the shipped agents keep the IDM trained on true slots.
 """
 
 from __future__ import annotations
@@ -46,7 +50,6 @@ def imagine(lat: Latents, predictor, plans: int, horizon: int = 9, seed: int = 0
     first = torch.as_tensor(lat.offsets[starts[:, 0]] + starts[:, 1])       # global row of t
     steps = first[:, None] + torch.arange(horizon + 1)                      # (P, H + 1)
     actions = lat.actions[steps]
-    actions[:, -1] = actions[:, -2]
     effector = lat.effector[steps]
     texts = [lat.instructions[e] for e in starts[:, 0]]
     slots = []
