@@ -25,7 +25,9 @@ import os
 import platform
 import re
 import shlex
+import signal
 import sys
+import threading
 import time
 from dataclasses import dataclass, field, replace
 from importlib import metadata as _metadata
@@ -277,7 +279,7 @@ def _iter_results(config: EvalConfig, specs: list[EpisodeSpec]) -> Iterator[dict
     ctx = mp.get_context("spawn")
     # Children inherit the environment from their first instruction, before any import; it
     # stays set while the pool lives, in case the pool replaces a worker.
-    with worker_environ(WORKER_ENV):
+    with worker_environ(WORKER_ENV), terminate_raises():
         pool = ctx.Pool(workers, initializer=_init_worker, initargs=(config,))
         try:
             yield from pool.imap_unordered(_run_in_worker, specs, chunksize=1)
@@ -285,6 +287,25 @@ def _iter_results(config: EvalConfig, specs: list[EpisodeSpec]) -> Iterator[dict
             pool.join()
         finally:
             pool.terminate()
+
+
+@contextlib.contextmanager
+def terminate_raises() -> Iterator[None]:
+    """While the block runs (in the main thread), SIGTERM exits through ``SystemExit`` rather
+    than killing the process outright, so ``finally`` blocks run and the worker pool is
+    terminated with it instead of running on."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def _exit(signum, frame):
+        raise SystemExit(128 + signum)
+
+    previous = signal.signal(signal.SIGTERM, _exit)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 def evaluate(config: EvalConfig) -> dict[str, Any]:

@@ -27,7 +27,7 @@ from typing import Any, Iterator
 from sandbox.atomic import write_text_atomic
 from sandbox.dataset.rollout import rollout
 from sandbox.dataset.writer import ShardWriter, clean_staging, finalize
-from sandbox.evaluate import episode_seed, worker_environ
+from sandbox.evaluate import episode_seed, terminate_raises, worker_environ
 from sandbox.registry import get_task, make_agent, tasks
 
 
@@ -136,7 +136,7 @@ def _run_local(cfg: GenerateConfig, task: str, shards: list[int]) -> Iterator[di
         for s in shards:
             yield run_shard(cfg, task, s)
         return
-    with worker_environ():
+    with worker_environ(), terminate_raises():
         with mp.get_context("spawn").Pool(min(cfg.workers, len(shards))) as pool:
             yield from pool.imap_unordered(_worker_run, [(cfg, task, s) for s in shards])
 

@@ -255,6 +255,54 @@ def test_cli_oracle_succeeds_and_workers_agree(tmp_path):
     assert strip(one["per_episode"]) == strip(two["per_episode"])
 
 
+def _pool_workers(parent: int) -> list[int]:
+    """Live spawned pool workers whose parent is ``parent`` (read from /proc)."""
+    found = []
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            stat = (entry / "stat").read_text()
+            cmd = (entry / "cmdline").read_bytes()
+        except OSError:
+            continue
+        state, ppid = stat.rsplit(")", 1)[1].split()[:2]
+        if int(ppid) == parent and state != "Z" and b"multiprocessing-fork" in cmd:
+            found.append(int(entry.name))
+    return found
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs Linux /proc")
+@pytest.mark.parametrize("command, written", [
+    (["eval", "--agent", "random", "--no-video"], "results.json"),
+    (["generate", "--image-size", "32"], "meta/info.json")])
+def test_sigterm_stops_the_worker_pool_with_the_run(command, written, tmp_path):
+    """An eval or a dataset run stopped with SIGTERM (``kill``, a job scheduler) takes its
+    workers with it before it exits (without this they ran on to the end of their episode or
+    shard), and leaves no half-written results."""
+    import signal
+    import time
+
+    proc = subprocess.Popen([sys.executable, "-m", "sandbox", *command, "--task", TASK,
+                             "--episodes", "200", "--workers", "2", "--out", "out"],
+                            cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 180
+        while len(workers := _pool_workers(proc.pid)) < 2:
+            assert proc.poll() is None and time.monotonic() < deadline, "no workers started"
+            time.sleep(0.2)
+        time.sleep(3)                                   # let them get into their episodes
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(timeout=60) == 128 + signal.SIGTERM
+        alive = [w for w in workers if Path(f"/proc/{w}").exists()
+                 and not (Path(f"/proc/{w}/stat").read_text().rsplit(")", 1)[1].split()[0]
+                          == "Z")]
+        assert alive == [], f"workers {alive} outlived the run"
+        assert not (tmp_path / "out" / written).exists()
+    finally:
+        proc.kill()
+
+
 def test_rendered_frames_do_not_depend_on_history():
     """The frames a video is made of: bit-identical for a fresh env and a reused one."""
     config = EvalConfig(tasks=(TASK,), out=Path("unused"), agent="random", episodes=2,
