@@ -102,6 +102,10 @@ def load_idm(folder: str | Path) -> InverseDynamics:
     return model.eval()
 
 
+def _paths(files: str | Path | list[str | Path]) -> list[str | Path]:
+    return [files] if isinstance(files, (str, Path)) else list(files)
+
+
 def _held_out(lat: Latents) -> tuple[Latents, Latents]:
     k = max(1, lat.num_episodes // 10)
     return (lat.split(list(range(lat.num_episodes - k))),
@@ -129,12 +133,12 @@ def train_idm(latents: str | Path | list[str | Path], out: str | Path,
     held out."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    files = [latents] if isinstance(latents, (str, Path)) else list(latents)
+    files = _paths(latents)
     parts = [Latents.load(f) for f in files]
     lat = Latents.concat(parts)
     pairs = resolve_pairs(pairs, lat.actions.shape[1])
     if val_latents is not None:
-        vfiles = [val_latents] if isinstance(val_latents, (str, Path)) else list(val_latents)
+        vfiles = _paths(val_latents)
         train, val = lat, Latents.concat([Latents.load(f) for f in vfiles])
     else:
         splits = [_held_out(p) for p in parts]
@@ -152,11 +156,12 @@ def train_idm(latents: str | Path | list[str | Path], out: str | Path,
     step, wall = 0, 0.0
     state = ckpt.load_train_state(out)
     if state is not None:
-        done_pairs = ckpt.read_config(out, KIND).get("pairs", "consecutive")
+        done = ckpt.read_config(out, KIND)
+        done_pairs = done.get("pairs", "consecutive")
         if done_pairs != pairs:
             raise ValueError(f"{out} holds an IDM trained on {done_pairs} pairs, not {pairs}; "
                              f"use a new --out")
-        if ckpt.read_config(out, KIND).get("init") != init_fact:
+        if done.get("init") != init_fact:
             raise ValueError(f"{out} was fine-tuned from another init than {init}; use a new "
                              f"--out")
         ckpt.load_weights(out, model)
