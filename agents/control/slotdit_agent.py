@@ -5,7 +5,12 @@ sandbox's mink IK turns into joint targets; CLIPort's a pick and a place pose).
 Closed loop (LanguageTable): encode the newest observation, generate ``horizon`` (9) future
 slot sets from it, turn each consecutive pair (current, f1), (f1, f2), ... into an effector
 delta with the IDM, apply the first ``execute`` of them (all 9 by default, as in the paper),
-then re-encode and plan again, until the env reports success or the step limit. Every
+then re-encode and plan again, until the env reports success or the step limit. With
+``candidates`` N > 1 each re-plan samples N plans in one batch and acts on the medoid: the plan
+whose actions are nearest (summed L2) to the other plans' (not in the paper). With ``track``
+the plan is still sampled every ``execute`` steps, but each action after its first comes from
+the IDM on (the newest observed slots, the plan's slots for the next step), so the plan is
+tracked from where the scene really is (not in the paper). Every
 observation is encoded, also between plans, so the slot model's transition keeps its state.
 
 Open loop (CLIPort): generate ``horizon`` (70) future slot sets from the first frame, and the
@@ -33,6 +38,8 @@ class ControlConfig:
     context: int = 1                  # observed frames given as context (the paper: 1)
     sampling_steps: int | None = None  # DDIM steps (None: the checkpoint's, 50)
     guidance_scale: float | None = None  # None: the checkpoint's (1.5)
+    candidates: int = 1               # plans sampled per re-plan; the medoid's actions are used
+    track: int = 0                    # 1: each action from (observed slots, the plan's next)
 
     def __post_init__(self) -> None:
         if self.mode not in ("closed", "open"):
@@ -42,6 +49,10 @@ class ControlConfig:
                              f"{self.horizon}, execute={self.execute}")
         if self.context < 1:
             raise ValueError(f"context must be at least 1 frame, got {self.context}")
+        if self.track not in (0, 1):
+            raise ValueError(f"track must be 0 or 1, got {self.track}")
+        if self.candidates < 1:
+            raise ValueError(f"candidates must be at least 1 plan, got {self.candidates}")
 
 
 class Timings:
@@ -91,7 +102,21 @@ class SlotDiTAgent:
         self._observed_first = False
         if not self._queue:
             self._queue = self.plan(torch.stack(self.slot_history[-self.cfg.context:]))
-        return self._queue.pop(0)
+        action = self._queue.pop(0)
+        k = len(self.slot_history) - 1 - self.plan_starts[-1]    # steps since the plan began
+        if self.cfg.track and self.cfg.mode == "closed" and k > 0:
+            action = self.track_action(self.slot_history[-1], self.plans[-1][k])
+        return action
+
+    @torch.no_grad()
+    def track_action(self, observed: torch.Tensor, planned: torch.Tensor) -> np.ndarray:
+        """The IDM's action from the observed slots (S, D) to the planned next ones (S, D)."""
+        start = time.perf_counter()
+        action = self.idm(torch.stack([observed, planned])[None])[0, 0].double().numpy()
+        self.timings.add("idm", start)
+        if hasattr(self.action_space, "low"):
+            action = np.clip(action, self.action_space.low, self.action_space.high)
+        return action.astype(np.float32)
 
     # -- planning ----------------------------------------------------------------------------
     @torch.no_grad()
@@ -99,23 +124,25 @@ class SlotDiTAgent:
         """Actions from the latest observed slots (C, S, D), the newest last: the first
         ``execute`` (closed loop) or the single pick-and-place (open loop)."""
         start = time.perf_counter()
+        n = self.cfg.candidates
         current = context[-1]
-        future = self.predictor.rollout(context[None], self.cfg.horizon,
-                                        [self._instruction], self.cfg.guidance_scale,
-                                        self.generator)[0]               # (H, S, D)
+        futures = self.predictor.rollout(context[None].expand(n, *context.shape),
+                                         self.cfg.horizon, [self._instruction] * n,
+                                         self.cfg.guidance_scale, self.generator)  # (N, H, S, D)
         self.timings.add("sample", start)
-        self.plans.append(future)
-        self.plan_starts.append(len(self.slot_history) - 1)
         start = time.perf_counter()
         if self.cfg.mode == "open":
-            pair = torch.stack([current, future[-1]])[None]              # (1, 2, S, D)
-            actions = self.idm(pair)[:, 0]
+            pairs = torch.stack([current.expand_as(futures[:, -1]), futures[:, -1]], 1)
+            actions = self.idm(pairs)                                    # (N, 1, A)
         else:
-            seq = torch.cat([current[None], future])                     # (H + 1, S, D)
-            pairs = torch.stack([seq[:-1], seq[1:]], 1)                  # (H, 2, S, D)
-            actions = self.idm(pairs)[:, 0][: self.cfg.execute]
+            seq = torch.cat([current.expand_as(futures[:, :1]), futures], 1)  # (N, H + 1, S, D)
+            pairs = torch.stack([seq[:, :-1], seq[:, 1:]], 2).flatten(0, 1)  # (N H, 2, S, D)
+            actions = self.idm(pairs)[:, 0].unflatten(0, (n, -1))[:, : self.cfg.execute]
+        best = medoid(actions)
         self.timings.add("idm", start)
-        out = actions.double().numpy()
+        self.plans.append(futures[best])
+        self.plan_starts.append(len(self.slot_history) - 1)
+        out = actions[best].double().numpy()
         if hasattr(self.action_space, "low") and self.cfg.mode == "closed":
             out = np.clip(out, self.action_space.low, self.action_space.high)
         return [a.astype(np.float32) for a in out]
@@ -125,6 +152,13 @@ class SlotDiTAgent:
         """The episode's frames with the observed and the predicted slot masks beside them
         (image slots only; state-slot agents return the frames unchanged)."""
         return slot_video(self.observer, frames, self.slot_history, self.plans, self.plan_starts)
+
+
+def medoid(actions: torch.Tensor) -> int:
+    """Index of the candidate (N, K, A) whose actions have the least summed L2 distance to the
+    other candidates' (0 for a single candidate)."""
+    flat = actions.flatten(1).double()
+    return int(torch.cdist(flat, flat).sum(1).argmin())
 
 
 def slot_video(observer, frames, observed, plans, starts) -> list[np.ndarray]:

@@ -200,3 +200,73 @@ def test_bad_agent_options_are_named(checkpoints, monkeypatch):
     with pytest.raises(ValueError, match="unknown agent options \\['speed'\\]; valid: mode"):
         make_agent("slotdit-state", spec, env, 0, {"speed": "2"})
     env.close()
+
+
+def test_candidates_act_on_the_medoid_plan(checkpoints, monkeypatch):
+    from agents.control.slotdit_agent import ControlConfig, medoid
+
+    assert medoid(torch.tensor([[[0.0]], [[1.0]], [[10.0]]])) == 1
+    assert medoid(torch.zeros(1, 9, 2)) == 0
+    with pytest.raises(ValueError, match="candidates must be at least 1"):
+        ControlConfig(candidates=0)
+    monkeypatch.setenv(ENV_VAR, str(checkpoints))
+    spec = get_task(TASK)
+    env = spec.make_env(image_size=None)
+    obs, info = env.reset(seed=task_episode_seed(0, TASK, 0))
+    plans = {}
+    for n in (1, 3):
+        agent = make_agent("slotdit-state", spec, env, 0,
+                           {"sampling_steps": "2", "candidates": str(n), "execute": "4"})
+        agent.reset(obs, info)
+        first = agent.act(obs)
+        assert len(agent.plans) == 1 and len(agent._queue) == 3
+        # the same seed's N candidates, re-sampled: the agent acted on their medoid
+        context = torch.stack(agent.slot_history[-1:])
+        gen = torch.Generator().manual_seed(0)
+        futures = agent.predictor.rollout(context[None].expand(n, *context.shape), 9,
+                                          [agent._instruction] * n, None, gen)
+        seq = torch.cat([context[-1].expand_as(futures[:, :1]), futures], 1)
+        with torch.no_grad():
+            actions = agent.idm(torch.stack([seq[:, :-1], seq[:, 1:]], 2).flatten(0, 1))
+        actions = actions[:, 0].unflatten(0, (n, -1))[:, :4]
+        best = medoid(actions)
+        assert torch.equal(agent.plans[0], futures[best])
+        expected = np.clip(actions[best, 0].double().numpy(), -0.1, 0.1).astype(np.float32)
+        assert np.allclose(first, expected)
+        plans[n] = futures
+    assert not torch.equal(plans[3][1], plans[3][2])    # the candidates differ
+    env.close()
+
+
+def test_tracking_acts_from_the_observed_slots_to_the_plans_next(checkpoints, monkeypatch):
+    from agents.control.slotdit_agent import ControlConfig
+
+    with pytest.raises(ValueError, match="track must be 0 or 1"):
+        ControlConfig(track=2)
+    monkeypatch.setenv(ENV_VAR, str(checkpoints))
+    spec = get_task(TASK)
+    env = spec.make_env(image_size=None)
+    runs = {}
+    for track in (0, 1):
+        agent = make_agent("slotdit-state", spec, env, 0,
+                           {"sampling_steps": "2", "track": str(track), "execute": "4"})
+        obs, info = env.reset(seed=task_episode_seed(0, TASK, 0))
+        agent.reset(obs, info)
+        actions = []
+        for _ in range(6):
+            actions.append(agent.act(obs))
+            obs, *_ = env.step(actions[-1])
+        assert len(agent.plans) == 2 and agent.plan_starts == [0, 4]
+        runs[track] = agent, np.array(actions)
+    (plain, a0), (tracked, a1) = runs[0], runs[1]
+    assert torch.equal(plain.plans[0], tracked.plans[0])     # the same first plan
+    assert np.allclose(a0[0], a1[0])                       # a plan's first action is unchanged
+    with torch.no_grad():
+        for step in (1, 2, 3, 5):
+            start = tracked.plan_starts[-1] if step > 3 else 0
+            pair = torch.stack([tracked.slot_history[step], tracked.plans[-1 if step > 3 else 0]
+                                [step - start]])[None]
+            want = np.clip(tracked.idm(pair)[0, 0].double().numpy(), -0.1, 0.1)
+            assert np.allclose(a1[step], want, atol=1e-6)
+    assert not np.allclose(a0[1:4], a1[1:4])               # tracking changed the actions
+    env.close()
