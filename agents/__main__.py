@@ -27,6 +27,25 @@ def _tune_malloc(argv: list[str]) -> None:
     os.execve(sys.executable, [sys.executable, "-m", "agents", *argv], env)
 
 
+def _init_configs(init: str, preset: str | None, dit: dict, diffusion: dict):
+    """A fine-tune's DiT and diffusion configs: the init checkpoint's, with ``--set``'s
+    overrides (so a recipe such as ``context_prob`` carries over unless it is changed)."""
+    from agents.checkpoint import CheckpointError, read_config
+    from agents.slotdit.diffusion import DiffusionConfig
+    from agents.slotdit.model import DiTConfig
+
+    try:
+        meta = read_config(init, "slotdit")
+    except CheckpointError as exc:
+        raise SystemExit(str(exc)) from exc
+    theirs = DiTConfig.from_dict(meta["config"])
+    if preset is not None and preset != theirs.preset:
+        raise SystemExit(f"--preset {preset!r}, but --init {init} is a {theirs.preset!r} "
+                         f"SlotDiT; leave --preset out to fine-tune it")
+    cfg = theirs.with_(**dit)
+    return cfg, DiffusionConfig(**{**meta["diffusion"], "window": cfg.window, **diffusion})
+
+
 def _overrides(pairs: list[str]) -> dict:
     out = {}
     for pair in pairs:
@@ -89,12 +108,12 @@ def main(argv: list[str] | None = None) -> int:
 
     p = sub.add_parser("train-slotdit", help="train the SlotDiT predictor on cached latents")
     p.add_argument("--latents", required=True, help="latents file from encode-latents")
-    p.add_argument("--preset", default="cpu", help="cpu or paper")
+    p.add_argument("--preset", help="cpu (default) or paper; with --init: the init's")
     p.add_argument("--out", required=True, help="run folder: checkpoint, logs, pictures")
     p.add_argument("--val-latents", help="validation latents (default: hold out 10%%)")
     p.add_argument("--slot-checkpoint", help="stage-1 model, to decode frames in validation")
-    p.add_argument("--init", help="fine-tune: start from this SlotDiT checkpoint's weights "
-                                  "(same architecture and latents)")
+    p.add_argument("--init", help="fine-tune: start from this SlotDiT checkpoint's weights, "
+                                  "architecture and diffusion settings (--set overrides these)")
     p.add_argument("--steps", type=int, help="training steps (default 4000)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a DiT, diffusion or training field, e.g. --set hidden=256")
@@ -274,14 +293,24 @@ def main(argv: list[str] | None = None) -> int:
         if args.steps:
             groups[TrainConfig]["steps"] = args.steps
         try:
-            cfg = dit_preset(args.preset, **groups[DiTConfig])
-            dcfg = DiffusionConfig(**{"window": cfg.window, **groups[DiffusionConfig]})
+            if args.init:                     # the init's architecture and diffusion recipe
+                cfg, dcfg = _init_configs(args.init, args.preset, groups[DiTConfig],
+                                          groups[DiffusionConfig])
+            else:
+                cfg = dit_preset(args.preset or "cpu", **groups[DiTConfig])
+                dcfg = DiffusionConfig(**{"window": cfg.window, **groups[DiffusionConfig]})
             tcfg = TrainConfig(**groups[TrainConfig])
         except (ValueError, TypeError) as exc:
             raise SystemExit(f"bad SlotDiT config: {exc}") from exc
-        result = train_slotdit(args.latents, args.out, cfg, dcfg, tcfg, args.slot_checkpoint,
-                               args.val_latents, args.val_every, args.ckpt_every, progress=not args.no_progress,
-                               max_minutes=args.max_minutes, init=args.init)
+        from agents.checkpoint import CheckpointError
+
+        try:
+            result = train_slotdit(args.latents, args.out, cfg, dcfg, tcfg, args.slot_checkpoint,
+                                   args.val_latents, args.val_every, args.ckpt_every,
+                                   progress=not args.no_progress, max_minutes=args.max_minutes,
+                                   init=args.init)
+        except CheckpointError as exc:         # a missing, corrupt or mismatched --init
+            raise SystemExit(str(exc)) from exc
         print(json.dumps(result, indent=2, default=str))
         return 0
 

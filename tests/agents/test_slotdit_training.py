@@ -141,3 +141,28 @@ def test_fine_tuning_starts_from_the_init_checkpoint(lt_dataset, tmp_path):
                       progress=False, init=tmp_path / "a")
     with pytest.raises(ValueError, match="started from"):      # resume keeps its init
         train_slotdit(lat_path, tmp_path / "b", TINY, DIFF, frozen, progress=False)
+
+
+def test_cli_fine_tune_keeps_the_inits_architecture_and_diffusion_recipe(lt_dataset, tmp_path):
+    from agents.__main__ import main
+
+    lat_path = state_slots(lt_dataset, progress=False).save(tmp_path / "state.safetensors")
+    tcfg = TrainConfig(steps=2, batch_size=4, val_episodes=2, val_sampling_steps=2,
+                       warmup_steps=1)
+    train_slotdit(lat_path, tmp_path / "a", TINY, DiffusionConfig(window=4, history=2,
+                  context_prob=0.5, guidance_scale=2.0), tcfg, progress=False)
+    common = ["train-slotdit", "--latents", str(lat_path), "--init", str(tmp_path / "a"),
+              "--steps", "1", "--set", "batch_size=2", "--set", "val_sampling_steps=2",
+              "--no-progress", "--no-malloc-tuning"]
+    assert main([*common, "--out", str(tmp_path / "b")]) == 0
+    meta = json.loads((tmp_path / "b" / "config.json").read_text())
+    assert meta["config"]["hidden"] == 32 and meta["config"]["preset"] == "tiny"
+    assert meta["diffusion"]["context_prob"] == 0.5 and meta["diffusion"]["history"] == 2
+    assert meta["diffusion"]["guidance_scale"] == 2.0
+    assert main([*common, "--out", str(tmp_path / "c"), "--set", "context_prob=0.0"]) == 0
+    assert json.loads((tmp_path / "c" / "config.json").read_text()
+                      )["diffusion"]["context_prob"] == 0.0
+    with pytest.raises(SystemExit, match="--preset 'cpu', but --init .* is a 'tiny' SlotDiT"):
+        main([*common, "--out", str(tmp_path / "d"), "--preset", "cpu"])
+    with pytest.raises(SystemExit, match="another architecture"):
+        main([*common, "--out", str(tmp_path / "e"), "--set", "hidden=48"])
