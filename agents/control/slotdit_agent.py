@@ -38,6 +38,7 @@ class ControlConfig:
     context: int = 1                  # observed frames given as context (the paper: 1)
     sampling_steps: int | None = None  # DDIM steps (None: the checkpoint's, 50)
     guidance_scale: float | None = None  # None: the checkpoint's (1.5)
+    guidance: str | None = None       # what guidance drops: None, the checkpoint's ("history+text")
     candidates: int = 1               # plans sampled per re-plan; the medoid's actions are used
     track: int = 0                    # 1: each action from (observed slots, the plan's next)
 

@@ -29,6 +29,9 @@ class DiffusionConfig:
     sampling_steps: int = 50       # DDIM steps N_s
     eta: float = 0.0
     guidance_scale: float = 1.5
+    # What the unconditional branch drops: "history+text" (SlotDiT: the null caption and the
+    # history re-noised to K - 1) or "text" (the null caption only; the history stays clean).
+    guidance: str = "history+text"
     window: int = 10               # frames per window
     history: int = 4               # frames kept as history after the first window
     # Training: with this probability a sample's first 1 or ``history`` frames are clean (k = 0),
@@ -42,8 +45,14 @@ class DiffusionConfig:
                              f"{self.sampling_steps}")
         if not 0 < self.history < self.window:
             raise ValueError(f"history must be in 1..window-1, got {self.history}")
+        if self.guidance not in GUIDANCE:
+            raise ValueError(f"guidance must be one of {', '.join(GUIDANCE)}, got "
+                             f"{self.guidance!r}")
         if not 0.0 <= self.context_prob <= 1.0:
             raise ValueError(f"context_prob must be in [0, 1], got {self.context_prob}")
+
+
+GUIDANCE = ("history+text", "text")
 
 
 def cosine_alphas_cumprod(steps: int, s: float) -> torch.Tensor:
@@ -154,8 +163,9 @@ class Diffusion:
         """Denoise the frames of ``x`` (B, T, S, D) where ``context`` (B, T) is False; context
         frames hold clean values and are kept fixed. Guidance (scale w != 1) runs a conditional
         branch (clean history, the text) and an unconditional one (history re-noised to level
-        K - 1 with its embedding, the null caption) in one batch and takes
-        ``w * x'_cond - (w - 1) * x'_uncond`` after each DDIM step."""
+        K - 1 with its embedding, the null caption; with ``guidance="text"`` the clean history
+        and the null caption) in one batch and takes ``w * x'_cond - (w - 1) * x'_uncond``
+        after each DDIM step."""
         w = self.cfg.guidance_scale if guidance_scale is None else guidance_scale
         b, t = x.shape[:2]
         top = self.cfg.steps - 1
@@ -171,19 +181,22 @@ class Diffusion:
                 v = model(x, k.clamp(min=0), text, text_mask, None)
                 x_new = self.ddim_step(x, v, k, k_next, generator)
             else:
-                noisy_hist = self.q_sample(clean, torch.full_like(k, top),
-                                           torch.randn(x.shape, generator=generator).to(x))
-                x_unc = torch.where(ctx, noisy_hist, x)
-                k_unc = torch.where(context, top, k)
+                if self.cfg.guidance == "text":          # the history stays clean
+                    x_unc, k_unc, k_unc_next = x, k, k_next
+                else:
+                    noisy_hist = self.q_sample(clean, torch.full_like(k, top),
+                                               torch.randn(x.shape, generator=generator).to(x))
+                    x_unc = torch.where(ctx, noisy_hist, x)
+                    k_unc = torch.where(context, top, k)
+                    k_unc_next = torch.where(context, top, k_next)
                 xx = torch.stack([x, x_unc], 1).flatten(0, 1)            # interleaved branches
-                kk = torch.stack([k.clamp(min=0), k_unc], 1).flatten(0, 1)
+                kk = torch.stack([k.clamp(min=0), k_unc.clamp(min=0)], 1).flatten(0, 1)
                 tt = text.repeat_interleave(2, 0)
                 mm = text_mask.repeat_interleave(2, 0)
                 null = torch.tensor([False, True], device=x.device).repeat(b)
                 v = model(xx, kk, tt, mm, null).unflatten(0, (b, 2))
                 x_c = self.ddim_step(x, v[:, 0], k, k_next, generator)
-                x_u = self.ddim_step(x_unc, v[:, 1], k_unc,
-                                     torch.where(context, top, k_next), generator)
+                x_u = self.ddim_step(x_unc, v[:, 1], k_unc, k_unc_next, generator)
                 x_new = w * x_c - (w - 1) * x_u
             x = torch.where(ctx, clean, x_new)
         return x

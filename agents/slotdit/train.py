@@ -112,7 +112,8 @@ def save_predictor(folder: Path, net: SlotDiT, dcfg: DiffusionConfig, text: Text
                      latent_scale=latent_scale, latents=spec, **facts)
 
 
-def load_predictor(folder: str | Path, sampling_steps: int | None = None) -> Predictor:
+def load_predictor(folder: str | Path, sampling_steps: int | None = None,
+                   guidance: str | None = None) -> Predictor:
     meta = ckpt.read_config(folder, KIND)
     try:
         cfg = DiTConfig.from_dict(meta["config"])
@@ -122,6 +123,8 @@ def load_predictor(folder: str | Path, sampling_steps: int | None = None) -> Pre
         raise ckpt.CheckpointError(f"checkpoint {folder}: bad SlotDiT config: {exc}") from exc
     if sampling_steps is not None:
         dcfg = replace(dcfg, sampling_steps=sampling_steps)
+    if guidance is not None:
+        dcfg = replace(dcfg, guidance=guidance)
     net = SlotDiT(cfg)
     ckpt.load_weights(folder, net)
     return Predictor(net.eval(), Diffusion(dcfg), text, float(meta["latent_scale"]),

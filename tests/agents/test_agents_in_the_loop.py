@@ -199,6 +199,12 @@ def test_bad_agent_options_are_named(checkpoints, monkeypatch):
     env = spec.make_env(image_size=None)
     with pytest.raises(ValueError, match="unknown agent options \\['speed'\\]; valid: mode"):
         make_agent("slotdit-state", spec, env, 0, {"speed": "2"})
+    agent = make_agent("slotdit-state", spec, env, 0, {"guidance": "text"})
+    assert agent.predictor.diffusion.cfg.guidance == "text"
+    assert make_agent("slotdit-state", spec, env, 0, {}).predictor.diffusion.cfg.guidance == \
+        "history+text"                                       # the checkpoint's, the paper's
+    with pytest.raises(ValueError, match="guidance must be one of history\\+text, text"):
+        make_agent("slotdit-state", spec, env, 0, {"guidance": "none-at-all"})
     env.close()
 
 

@@ -122,6 +122,37 @@ def test_guidance_scale_one_equals_the_conditional_branch():
     assert not torch.allclose(cond, guided, atol=1e-4)
 
 
+def test_text_guidance_keeps_the_history_and_drops_only_the_caption():
+    torch.manual_seed(0)
+    net = SlotDiT(TINY).eval()
+    with torch.no_grad():                  # off adaLN-Zero's init, where tokens do not interact
+        for w in net.parameters():
+            w.add_(0.1 * torch.randn_like(w))
+    x = torch.randn(1, 5, 3, 6)
+    context = torch.tensor([[True, False, False, False, False]])
+    text, mask = _text(1)
+
+    def run(model, guidance, w=3.0):
+        d = Diffusion(DiffusionConfig(window=5, history=2, sampling_steps=4, guidance=guidance))
+        return d.sample(model, x, context, text, mask, guidance_scale=w,
+                        generator=torch.Generator().manual_seed(3))
+
+    def deaf(x, k, text, mask, null):              # the same net, blind to the caption
+        return net(x, k, text, mask, torch.ones(x.shape[0], dtype=torch.bool))
+
+    plain = Diffusion(DiffusionConfig(window=5, history=2, sampling_steps=4)).sample(
+        deaf, x, context, text, mask, guidance_scale=1.0, generator=torch.Generator().manual_seed(3))
+    # a caption-blind model: text guidance has nothing to amplify, history guidance has
+    assert torch.allclose(run(deaf, "text"), plain, atol=1e-5)
+    assert not torch.allclose(run(deaf, "history+text"), plain, atol=1e-4)
+    # with the caption heard, the two guidances differ, and both keep the context frame
+    a, b = run(net, "text"), run(net, "history+text")
+    assert not torch.allclose(a, b, atol=1e-4)
+    assert torch.equal(a[:, 0], x[:, 0]) and torch.equal(b[:, 0], x[:, 0])
+    with pytest.raises(ValueError, match="guidance must be one of history\\+text, text"):
+        DiffusionConfig(guidance="both")
+
+
 def test_rollout_shapes_windows_and_history():
     d = Diffusion(DiffusionConfig(window=5, history=2, sampling_steps=3))
     calls = []
