@@ -115,9 +115,13 @@ class SlotDiTAgent:
         start = time.perf_counter()
         action = self.idm(torch.stack([observed, planned])[None])[0, 0].double().numpy()
         self.timings.add("idm", start)
-        if hasattr(self.action_space, "low"):
-            action = np.clip(action, self.action_space.low, self.action_space.high)
-        return action.astype(np.float32)
+        return self._clip(action).astype(np.float32)
+
+    def _clip(self, actions: np.ndarray) -> np.ndarray:
+        """Closed-loop effector deltas clipped to the action space (open loop: unchanged)."""
+        if hasattr(self.action_space, "low") and self.cfg.mode == "closed":
+            return np.clip(actions, self.action_space.low, self.action_space.high)
+        return actions
 
     # -- planning ----------------------------------------------------------------------------
     @torch.no_grad()
@@ -143,10 +147,7 @@ class SlotDiTAgent:
         self.timings.add("idm", start)
         self.plans.append(futures[best])
         self.plan_starts.append(len(self.slot_history) - 1)
-        out = actions[best].double().numpy()
-        if hasattr(self.action_space, "low") and self.cfg.mode == "closed":
-            out = np.clip(out, self.action_space.low, self.action_space.high)
-        return [a.astype(np.float32) for a in out]
+        return [a.astype(np.float32) for a in self._clip(actions[best].double().numpy())]
 
     # -- pictures ----------------------------------------------------------------------------
     def video_frames(self, frames: list[np.ndarray]) -> list[np.ndarray]:
