@@ -428,6 +428,17 @@ def _pct(x: float) -> str:
     return f"{100.0 * x:.1f}%"
 
 
+def trained_elsewhere(meta: dict[str, Any]) -> dict[str, str]:
+    """Tasks the agent ran on with checkpoints trained for other tasks: task -> those tasks
+    (from each checkpoint's recorded task; agents without checkpoints have none)."""
+    out = {}
+    for task, roles in (meta.get("agent_checkpoints") or {}).items():
+        trained = sorted({r["task"] for r in (roles or {}).values() if r.get("task")})
+        if any(t != task for t in trained):
+            out[task] = ", ".join(trained)
+    return out
+
+
 def results_markdown(results: dict[str, Any]) -> str:
     meta = results["metadata"]
     size = meta["image_size"]
@@ -460,18 +471,23 @@ def results_markdown(results: dict[str, Any]) -> str:
     rows = list(results["per_task"].items())
     if len(rows) > 1:
         rows.append(("**all**", results["aggregated"]))
+    elsewhere = trained_elsewhere(meta)
     for name, agg in rows:
         extra = ""
         if ref:
             extra = (f" {paper[name]:.1f}% |" if paper and name in paper else " — |")
+        shown = f"{name} \\*" if name in elsewhere else name
         if agg.get("not_run"):
-            lines.append(f"| {name} | 0 | — | not run: {agg['not_run']} | — | — |{extra}")
+            lines.append(f"| {shown} | 0 | — | not run: {agg['not_run']} | — | — |{extra}")
             continue
         low, high = agg["wilson_95"]
         lines.append(
-            f"| {name} | {agg['episodes']} | {agg['successes']} | {_pct(agg['success_rate'])} "
+            f"| {shown} | {agg['episodes']} | {agg['successes']} | {_pct(agg['success_rate'])} "
             f"| {_pct(low)} – {_pct(high)} | {agg['mean_steps']:.1f} |{extra}"
         )
+    if elsewhere:
+        lines += ["", "\\* zero-shot: the agent's checkpoints were trained on "
+                  f"{', '.join(sorted(set(elsewhere.values())))}, not on the tasks marked so"]
     seconds = results["aggregated"].get("agent_seconds")
     if seconds:
         total = sum(seconds.values()) or 1.0

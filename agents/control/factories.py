@@ -102,17 +102,42 @@ def _read_latents(folder: Path) -> dict[str, Any]:
 
 def _size_for(name: str, task_name: str):
     folders = resolve(name, task_family(task_name))
-    if _read_latents(folders["idm"]).get("representation") == "state":
+    latents = _read_latents(folders["idm"])
+    if latents.get("representation") == "state":
+        _check_state_names(latents, task_name)
         return None
     return image_size(folders["slots"])
 
 
+@lru_cache(maxsize=16)
+def _scene_objects(task_name: str) -> tuple[str, ...]:
+    """The objects a task's episodes may put on the table (empty if the task does not say)."""
+    from sandbox.registry import get_task
+
+    env = get_task(task_name).make_env(image_size=None)
+    try:
+        return tuple(getattr(env.unwrapped.task, "scene_blocks", ()))
+    finally:
+        env.close()
+
+
+def _check_state_names(latents: dict[str, Any], task_name: str) -> None:
+    """A state-slot checkpoint has one slot per object it was trained on: refuse a task whose
+    scenes hold others (e.g. a Block-4 checkpoint on Block-8) before any episode runs."""
+    unknown = sorted(set(_scene_objects(task_name)) - set(latents.get("names", ())))
+    if unknown:
+        raise CheckpointError(f"the state-slot checkpoint was trained on {latents.get('names')};"
+                              f" {task_name} also has {unknown}")
+
+
 def _provenance(name: str, task_name: str) -> dict[str, Any]:
-    """Each checkpoint the agent loads: its folder, trained steps and a hash of its weights."""
+    """Each checkpoint the agent loads: its folder, the task it was trained on, its trained
+    steps and a hash of its weights."""
     out = {}
     for role, folder in resolve(name, task_family(task_name)).items():
-        out[role] = {"folder": str(folder),
-                     "trained_steps": read_manifest(folder).get("trained_steps"),
+        manifest = read_manifest(folder)
+        out[role] = {"folder": str(folder), "task": manifest.get("task"),
+                     "trained_steps": manifest.get("trained_steps"),
                      "weights_sha256": weights_digest(folder)}
     return out
 

@@ -10,7 +10,11 @@ then re-encode and plan again, until the env reports success or the step limit. 
 whose actions are nearest (summed L2) to the other plans' (not in the paper). With ``track``
 the plan is still sampled every ``execute`` steps, but each action after its first comes from
 the IDM on (the newest observed slots, the plan's slots for the next step), so the plan is
-tracked from where the scene really is (not in the paper). Every
+tracked from where the scene really is (not in the paper). With ``smooth`` W > 1 the plan's
+``horizon`` actions are replaced by their centred moving average over W steps (shorter at the
+plan's ends) before the first ``execute`` are taken: the IDM reads each step from two noisy
+predicted slot sets, and averaging neighbouring steps trades that noise for a shorter, rounder
+path (not in the paper). Every
 observation is encoded, also between plans, so the slot model's transition keeps its state.
 
 Open loop (CLIPort): generate ``horizon`` (70) future slot sets from the first frame, and the
@@ -41,6 +45,7 @@ class ControlConfig:
     guidance: str | None = None       # what guidance drops: None, the checkpoint's ("history+text")
     candidates: int = 1               # plans sampled per re-plan; the medoid's actions are used
     track: int = 0                    # 1: each action from (observed slots, the plan's next)
+    smooth: int = 1                   # odd W: the plan's actions averaged over W steps
 
     def __post_init__(self) -> None:
         if self.mode not in ("closed", "open"):
@@ -54,6 +59,8 @@ class ControlConfig:
             raise ValueError(f"track must be 0 or 1, got {self.track}")
         if self.candidates < 1:
             raise ValueError(f"candidates must be at least 1 plan, got {self.candidates}")
+        if self.smooth < 1 or self.smooth % 2 == 0:
+            raise ValueError(f"smooth must be an odd number of steps (1: off), got {self.smooth}")
 
 
 class Timings:
@@ -142,7 +149,8 @@ class SlotDiTAgent:
         else:
             seq = torch.cat([current.expand_as(futures[:, :1]), futures], 1)  # (N, H + 1, S, D)
             pairs = torch.stack([seq[:, :-1], seq[:, 1:]], 2).flatten(0, 1)  # (N H, 2, S, D)
-            actions = self.idm(pairs)[:, 0].unflatten(0, (n, -1))[:, : self.cfg.execute]
+            actions = self.idm(pairs)[:, 0].unflatten(0, (n, -1))        # (N, H, A)
+            actions = moving_average(actions, self.cfg.smooth)[:, : self.cfg.execute]
         best = medoid(actions)
         self.timings.add("idm", start)
         self.plans.append(futures[best])
@@ -161,6 +169,20 @@ def medoid(actions: torch.Tensor) -> int:
     other candidates' (0 for a single candidate)."""
     flat = actions.flatten(1).double()
     return int(torch.cdist(flat, flat).sum(1).argmin())
+
+
+def moving_average(actions: torch.Tensor, width: int) -> torch.Tensor:
+    """Centred moving average of each plan's actions (N, K, A) over ``width`` (odd) steps; at
+    the plan's ends the window is cut to the steps there are. ``width`` 1 returns the input."""
+    if width == 1:
+        return actions
+    half = width // 2
+    ones = torch.ones_like(actions[..., :1])
+    csum = torch.nn.functional.pad(torch.cat([actions, ones], -1).cumsum(1), (0, 0, 1, 0))
+    k = torch.arange(actions.shape[1])
+    lo, hi = (k - half).clamp(min=0), (k + half + 1).clamp(max=actions.shape[1])
+    window = csum[:, hi] - csum[:, lo]
+    return window[..., :-1] / window[..., -1:]
 
 
 def slot_video(observer, frames, observed, plans, starts) -> list[np.ndarray]:

@@ -181,16 +181,24 @@ def test_a_suite_reports_cells_it_cannot_run(checkpoints, tmp_path, monkeypatch)
     from sandbox.evaluate import EvalConfig, evaluate
 
     monkeypatch.setenv(ENV_VAR, str(checkpoints))
-    cfg = EvalConfig(tasks=(TASK, "cliport-seen"), out=tmp_path / "suite",
-                     agent="slotdit-state", episodes=1, max_steps=3, video=False,
-                     progress=False, agent_options=(("sampling_steps", "2"),),
+    cfg = EvalConfig(tasks=(TASK, "lt-block4-b2R", "lt-block8-b2b", "cliport-seen"),
+                     out=tmp_path / "suite", agent="slotdit-state", episodes=1, max_steps=3,
+                     video=False, progress=False, agent_options=(("sampling_steps", "2"),),
                      suite="paper-control")
     res = evaluate(cfg)
     assert res["per_task"][TASK]["episodes"] == 1
+    assert res["per_task"]["lt-block4-b2R"]["episodes"] == 1
     assert "no checkpoints for agent 'slotdit-state' on cliport" in \
         res["per_task"]["cliport-seen"]["not_run"]
+    # a Block-4 state-slot checkpoint has no slots for Block-8's other blocks: refused up front
+    assert "lt-block8-b2b also has ['blue_moon', 'green_cube'" in \
+        res["per_task"]["lt-block8-b2b"]["not_run"]
+    assert res["metadata"]["agent_checkpoints"]["lt-block4-b2R"]["idm"]["task"] == TASK
     table = (tmp_path / "suite" / "results.md").read_text()
     assert "| cliport-seen | 0 | — | not run:" in table and "paper" in table
+    # a cell run with checkpoints trained on another task is marked zero-shot, its own is not
+    assert f"| lt-block4-b2R \\* | 1 |" in table and f"| {TASK} | 1 |" in table
+    assert f"\\* zero-shot: the agent's checkpoints were trained on {TASK}" in table
 
 
 def test_bad_agent_options_are_named(checkpoints, monkeypatch):
@@ -275,4 +283,36 @@ def test_tracking_acts_from_the_observed_slots_to_the_plans_next(checkpoints, mo
             want = np.clip(tracked.idm(pair)[0, 0].double().numpy(), -0.1, 0.1)
             assert np.allclose(a1[step], want, atol=1e-6)
     assert not np.allclose(a0[1:4], a1[1:4])               # tracking changed the actions
+    env.close()
+
+
+def test_smoothing_averages_the_plans_neighbouring_actions(checkpoints, monkeypatch):
+    from agents.control.slotdit_agent import ControlConfig, moving_average
+
+    a = torch.arange(5.0).view(1, 5, 1) ** 2                 # 0 1 4 9 16
+    assert torch.allclose(moving_average(a, 3)[0, :, 0],
+                          torch.tensor([0.5, 5 / 3, 14 / 3, 29 / 3, 12.5]))
+    assert torch.equal(moving_average(a, 1), a)
+    for bad in (0, 2):
+        with pytest.raises(ValueError, match="smooth must be an odd number of steps"):
+            ControlConfig(smooth=bad)
+    monkeypatch.setenv(ENV_VAR, str(checkpoints))
+    spec = get_task(TASK)
+    env = spec.make_env(image_size=None)
+    obs, info = env.reset(seed=task_episode_seed(0, TASK, 0))
+    queues = {}
+    for width in (1, 5):
+        agent = make_agent("slotdit-state", spec, env, 0,
+                           {"sampling_steps": "2", "smooth": str(width), "execute": "4"})
+        agent.reset(obs, info)
+        queues[width] = [agent.act(obs)] + agent._queue
+        plan = agent.plans[0]
+    # the same seed's plan: its 9 IDM actions, averaged over 5 steps, then the first 4 taken
+    seq = torch.cat([agent.slot_history[0][None], plan])
+    with torch.no_grad():
+        raw = agent.idm(torch.stack([seq[:-1], seq[1:]], 1))[:, 0]
+    want = moving_average(raw[None].double(), 5)[0, :4].clamp(-0.1, 0.1).numpy()
+    assert np.allclose(np.array(queues[5]), want, atol=1e-6)
+    assert np.allclose(np.array(queues[1]), raw[:4].clamp(-0.1, 0.1).numpy(), atol=1e-6)
+    assert not np.allclose(queues[1], queues[5])
     env.close()
