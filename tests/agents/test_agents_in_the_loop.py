@@ -216,6 +216,16 @@ def test_bad_agent_options_are_named(checkpoints, monkeypatch):
     env.close()
 
 
+def _first_plan(env, **options):
+    """A ``slotdit-state`` agent (2 DDIM steps, 4 actions a plan, ``options``) after its first
+    action on episode 0 of TASK: the agent and its first plan's 4 actions."""
+    obs, info = env.reset(seed=task_episode_seed(0, TASK, 0))
+    agent = make_agent("slotdit-state", get_task(TASK), env, 0,
+                       {"sampling_steps": "2", "execute": "4", **options})
+    agent.reset(obs, info)
+    return agent, [agent.act(obs)] + agent._queue
+
+
 def test_candidates_act_on_the_medoid_plan(checkpoints, monkeypatch):
     from agents.control.slotdit_agent import ControlConfig, medoid
 
@@ -224,16 +234,11 @@ def test_candidates_act_on_the_medoid_plan(checkpoints, monkeypatch):
     with pytest.raises(ValueError, match="candidates must be at least 1"):
         ControlConfig(candidates=0)
     monkeypatch.setenv(ENV_VAR, str(checkpoints))
-    spec = get_task(TASK)
-    env = spec.make_env(image_size=None)
-    obs, info = env.reset(seed=task_episode_seed(0, TASK, 0))
+    env = get_task(TASK).make_env(image_size=None)
     plans = {}
     for n in (1, 3):
-        agent = make_agent("slotdit-state", spec, env, 0,
-                           {"sampling_steps": "2", "candidates": str(n), "execute": "4"})
-        agent.reset(obs, info)
-        first = agent.act(obs)
-        assert len(agent.plans) == 1 and len(agent._queue) == 3
+        agent, (first, *rest) = _first_plan(env, candidates=str(n))
+        assert len(agent.plans) == 1 and len(rest) == 3
         # the same seed's N candidates, re-sampled: the agent acted on their medoid
         context = torch.stack(agent.slot_history[-1:])
         gen = torch.Generator().manual_seed(0)
@@ -297,15 +302,10 @@ def test_smoothing_averages_the_plans_neighbouring_actions(checkpoints, monkeypa
         with pytest.raises(ValueError, match="smooth must be an odd number of steps"):
             ControlConfig(smooth=bad)
     monkeypatch.setenv(ENV_VAR, str(checkpoints))
-    spec = get_task(TASK)
-    env = spec.make_env(image_size=None)
-    obs, info = env.reset(seed=task_episode_seed(0, TASK, 0))
+    env = get_task(TASK).make_env(image_size=None)
     queues = {}
     for width in (1, 5):
-        agent = make_agent("slotdit-state", spec, env, 0,
-                           {"sampling_steps": "2", "smooth": str(width), "execute": "4"})
-        agent.reset(obs, info)
-        queues[width] = [agent.act(obs)] + agent._queue
+        agent, queues[width] = _first_plan(env, smooth=str(width))
         plan = agent.plans[0]
     # the same seed's plan: its 9 IDM actions, averaged over 5 steps, then the first 4 taken
     seq = torch.cat([agent.slot_history[0][None], plan])
