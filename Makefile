@@ -49,11 +49,13 @@ cliport-bench: $(STAMP)
 agent-bench: $(STAMP)
 	$(VPY) bench/agent_speed.py --agent slotdit --episodes 4 --workers 2
 
-# The paper's robot-control grid for one agent (AGENT=slotdit, slotdit-state, gt-slots, ...).
+# The paper's robot-control grid for one agent (AGENT=slotdit, slotdit-state, gt-slots, ...);
+# AGENT_OPTIONS="sampling_steps=10 execute=3" passes --agent-option for each.
 AGENT ?= slotdit
+AGENT_OPTIONS ?=
 paper-control: $(STAMP)
 	$(VPY) -m sandbox eval --suite paper-control --agent $(AGENT) --seed 0 --workers 2 \
-	  --out runs/paper-control-$(AGENT)
+	  $(foreach o,$(AGENT_OPTIONS),--agent-option $(o)) --out runs/paper-control-$(AGENT)
 
 clean:
 	rm -rf runs .pytest_cache
