@@ -99,8 +99,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", required=True, help="latents file (.safetensors)")
     p.add_argument("--slots", help="slot model checkpoint (omit with --state)")
     p.add_argument("--state", action="store_true", help="state slots instead of a slot model")
-    p.add_argument("--names-from", help="state latents whose object-name order to reuse (give "
-                                        "validation state slots the training set's one-hots)")
+    p.add_argument("--names-from", help="state latents whose object-name order (LanguageTable) "
+                                        "or slot count (CLIPort) to reuse, e.g. for validation "
+                                        "state slots")
+    p.add_argument("--frame-stride", type=int, default=1,
+                   help="keep every K-th frame of each episode (and its last), e.g. for a "
+                        "CLIPort predictor; the IDM's latents keep every frame")
     p.add_argument("--max-episodes", type=int)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threads", type=int)
@@ -255,12 +259,11 @@ def main(argv: list[str] | None = None) -> int:
         if args.state == bool(args.slots):
             raise SystemExit("give exactly one of --slots CHECKPOINT or --state")
         if args.state:
-            names = None
-            if args.names_from:
-                from agents.slotdit.latents import Latents
+            from agents.slotdit.latents import Latents
 
-                names = Latents.load(args.names_from).spec["names"]
-            lat = state_slots(args.data, args.max_episodes, names)
+            like = Latents.load(args.names_from).spec if args.names_from else {}
+            lat = state_slots(args.data, args.max_episodes, like.get("names"),
+                              num_slots=like.get("num_slots"))
         else:
             from agents.checkpoint import CheckpointError
             from agents.slots.train import load_model
@@ -270,6 +273,8 @@ def main(argv: list[str] | None = None) -> int:
             except CheckpointError as exc:
                 raise SystemExit(str(exc)) from exc
             lat = encode_slots(model, args.data, args.slots, args.seed, args.max_episodes)
+        if args.frame_stride != 1:
+            lat = lat.strided(args.frame_stride)
         path = lat.save(args.out)
         print(f"{lat.num_episodes} episodes, {len(lat.slots)} frames of "
               f"{tuple(lat.slots.shape[1:])} {lat.spec['representation']} latents -> {path}")

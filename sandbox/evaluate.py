@@ -428,13 +428,19 @@ def _pct(x: float) -> str:
     return f"{100.0 * x:.1f}%"
 
 
+def _without_split(task: str) -> str:
+    """``cliport-seen-train`` -> ``cliport-seen``: a split's seeds are the same task."""
+    return re.sub(r"-(train|val|test)$", "", task)
+
+
 def trained_elsewhere(meta: dict[str, Any]) -> dict[str, str]:
-    """Tasks the agent ran on with checkpoints trained for other tasks: task -> those tasks
-    (from each checkpoint's recorded task; agents without checkpoints have none)."""
+    """Tasks the agent ran on with checkpoints trained for other tasks (another split of the
+    same task is the same task): task -> those tasks (from each checkpoint's recorded task;
+    agents without checkpoints have none)."""
     out = {}
     for task, roles in (meta.get("agent_checkpoints") or {}).items():
         trained = sorted({r["task"] for r in (roles or {}).values() if r.get("task")})
-        if any(t != task for t in trained):
+        if any(_without_split(t) != _without_split(task) for t in trained):
             out[task] = ", ".join(trained)
     return out
 

@@ -94,6 +94,19 @@ class PickPlaceController:
         self.target = self.arm.effector_xyz(data)
         self.last = PickPlaceResult()
 
+    def snapshot(self) -> dict:
+        """The controller's own state (setpoint, IK configuration, suction, last result), for
+        ``restore`` into the same task's env reset with the same seed."""
+        return {"target": self.target.copy(), "ik_q": self.ik.q, "last": self.last,
+                "next_frame_t": self._next_frame_t, "suction": self.suction.snapshot()}
+
+    def restore(self, snap: dict) -> None:
+        self.target = np.asarray(snap["target"], dtype=float).copy()
+        self.ik.set_q(snap["ik_q"])
+        self.last = snap["last"]
+        self._next_frame_t = float(snap["next_frame_t"])
+        self.suction.restore(snap["suction"])
+
     def validate(self, action) -> np.ndarray:
         a = np.asarray(action, dtype=float).reshape(-1)
         if a.shape != self.action_space.shape:

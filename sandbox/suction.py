@@ -114,6 +114,19 @@ class Suction:
             data.eq_active[self._weld_ids[self._held]] = 0
             self._held = None
 
+    def snapshot(self) -> dict:
+        """What the physics state does not hold: the held object and its weld's relative pose
+        (the weld's on/off flag is in ``data.eq_active``)."""
+        if self._held is None:
+            return {"held": None}
+        weld = self._weld_ids[self._held]
+        return {"held": self._held, "eq_data": self.model.eq_data[weld].copy()}
+
+    def restore(self, snap: dict) -> None:
+        self._held = snap["held"]
+        if self._held is not None:
+            self.model.eq_data[self._weld_ids[self._held]] = snap["eq_data"]
+
     def reset(self, data: mujoco.MjData) -> None:
         """Switch every suction weld off (after ``mj_resetData``, or to start over)."""
         for eq in self._weld_ids.values():

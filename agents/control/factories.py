@@ -21,9 +21,13 @@ from agents.checkpoint import CheckpointError, weights_digest
 from agents.control.checkpoints import image_size, read_manifest, resolve, task_family
 from agents.control.observers import ImageObserver, StateObserver
 from agents.control.slotdit_agent import ControlConfig, SlotDiTAgent
+from agents.slotdit import cliport_state
 
+# CLIPort: the paper generates 70 frames, its videos' length of one pick-and-place; the
+# sandbox records 31-50 frames a pick-and-place (20 Hz of simulated time, median 40), so 50
+# future frames reach the settled place of the longest one.
 DEFAULTS = {"language_table": ControlConfig(mode="closed", horizon=9, execute=9),
-            "cliport": ControlConfig(mode="open", horizon=70, execute=1)}
+            "cliport": ControlConfig(mode="open", horizon=50, execute=1)}
 
 
 def control_config(family: str, options: dict[str, Any]) -> ControlConfig:
@@ -60,6 +64,8 @@ def _predictor(folder: Path, sampling_steps: int | None, guidance: str | None):
 
 
 def _observer(folders, latents: dict[str, Any], seed: int):
+    if latents.get("representation") == "state" and latents.get("layout") == cliport_state.LAYOUT:
+        return cliport_state.StateObserver(latents["num_slots"])
     if latents.get("representation") == "state":
         return StateObserver(latents["names"], latents["num_slots"])
     if "slots" not in folders:

@@ -5,7 +5,9 @@ env (the same task, reset with the episode's seed, then set to the real env's ph
 controller state) runs the oracle for ``horizon`` steps, and the slots of those true future
 observations, continuing from the real observation's slots, go through the same IDM. The real
 env then executes the IDM's actions, ``execute`` of them per look-ahead, exactly like the
-SlotDiT agent executes its plan. Everything the agent does to the real env goes through its
+SlotDiT agent executes its plan. On CLIPort (open loop) the look-ahead is one oracle step, a
+whole pick-and-place, and the IDM maps (the current slots, the settled slots after it) to the
+action. Everything the agent does to the real env goes through its
 actions; the shadow is only read.
 """
 
@@ -73,7 +75,9 @@ class GTSlotsAgent:
         self.shadow.restore(self.env.snapshot())
         future_obs = []
         obs = self.shadow._observation()
-        for _ in range(self.cfg.horizon):
+        # open loop (CLIPort): one oracle step is the whole pick-and-place; its settled
+        # observation is the last frame the IDM reads
+        for _ in range(1 if self.cfg.mode == "open" else self.cfg.horizon):
             obs, _, terminated, _, _ = self.shadow.step(self.oracle.act(obs))
             future_obs.append(obs)
             if terminated:
@@ -85,10 +89,15 @@ class GTSlotsAgent:
         self.plans.append(future)
         self.plan_starts.append(len(self.slot_history) - 1)
         start = time.perf_counter()
-        seq = torch.cat([self.current[None], future])
-        actions = self.idm(torch.stack([seq[:-1], seq[1:]], 1))[:, 0][: self.cfg.execute]
+        if self.cfg.mode == "open":
+            actions = self.idm(torch.stack([self.current, future[-1]])[None])[:, 0]
+            out = actions.double().numpy()
+        else:
+            seq = torch.cat([self.current[None], future])
+            actions = self.idm(torch.stack([seq[:-1], seq[1:]], 1))[:, 0][: self.cfg.execute]
+            out = np.clip(actions.double().numpy(), self.action_space.low,
+                          self.action_space.high)
         self.timings.add("idm", start)
-        out = np.clip(actions.double().numpy(), self.action_space.low, self.action_space.high)
         return [a.astype(np.float32) for a in out]
 
     def video_frames(self, frames: list[np.ndarray]) -> list[np.ndarray]:

@@ -17,8 +17,11 @@ predicted slot sets, and averaging neighbouring steps trades that noise for a sh
 path (not in the paper). Every
 observation is encoded, also between plans, so the slot model's transition keeps its state.
 
-Open loop (CLIPort): generate ``horizon`` (70) future slot sets from the first frame, and the
-IDM maps (first, last) to one pick-and-place action, executed once.
+Open loop (CLIPort): generate the future slot sets of the next ``horizon`` frames (50; the
+paper's 70 is its videos' length of one pick-and-place) from the current frame, and the IDM
+maps (current, last) to one pick-and-place action; each env step (a pick-and-place) plans again
+from its result. A predictor trained on every k-th frame (``frame_stride`` in its latents)
+generates ceil(horizon / k) sets to cover them.
 """
 
 from __future__ import annotations
@@ -82,6 +85,12 @@ class SlotDiTAgent:
                  cfg: ControlConfig = ControlConfig()) -> None:
         self.observer, self.predictor, self.idm = observer, predictor, idm.eval()
         self.action_space, self.cfg = action_space, cfg
+        # a predictor trained on every k-th frame generates ceil(horizon / k) frames
+        stride = int(getattr(predictor, "spec", {}).get("frame_stride", 1))
+        if stride != 1 and cfg.mode == "closed":
+            raise ValueError(f"closed-loop control applies one action per frame; the predictor "
+                             f"was trained on every {stride}th frame")
+        self.generated = -(-cfg.horizon // stride)
         self.seed = int(seed)
         self.generator = torch.Generator()
         self.timings = Timings()
@@ -139,7 +148,7 @@ class SlotDiTAgent:
         n = self.cfg.candidates
         current = context[-1]
         futures = self.predictor.rollout(context[None].expand(n, *context.shape),
-                                         self.cfg.horizon, [self._instruction] * n,
+                                         self.generated, [self._instruction] * n,
                                          self.cfg.guidance_scale, self.generator)  # (N, H, S, D)
         self.timings.add("sample", start)
         start = time.perf_counter()

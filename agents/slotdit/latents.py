@@ -85,6 +85,24 @@ class Latents:
         return Latents(cat(self.slots), offsets, cat(self.actions), cat(self.effector),
                        [self.instructions[e] for e in episodes], dict(self.spec))
 
+    def strided(self, stride: int) -> "Latents":
+        """Every ``stride``-th frame of each episode from its first, and its last frame (the
+        settled scene), with those rows' actions; the spec records ``frame_stride``. For a
+        predictor that should look further ahead per generated frame (CLIPort's open loop)."""
+        if stride < 1:
+            raise ValueError(f"frame stride must be at least 1, got {stride}")
+        rows, lengths = [], []
+        for e in range(self.num_episodes):
+            lo, hi = int(self.offsets[e]), int(self.offsets[e + 1])
+            keep = np.unique(np.r_[np.arange(lo, hi, stride), hi - 1])
+            rows.append(keep)
+            lengths.append(len(keep))
+        idx = torch.as_tensor(np.concatenate(rows))
+        offsets = torch.tensor(np.concatenate([[0], np.cumsum(lengths)]), dtype=torch.int64)
+        spec = {**self.spec, "frame_stride": int(self.spec.get("frame_stride", 1)) * stride}
+        return Latents(self.slots[idx], offsets, self.actions[idx], self.effector[idx],
+                       list(self.instructions), spec)
+
     @classmethod
     def concat(cls, parts: list["Latents"]) -> "Latents":
         """The episodes of several latents files of one slot layout, in order; the first's
@@ -155,8 +173,15 @@ def state_frame_slots(positions: np.ndarray, yaws: np.ndarray, objects: list[str
 
 
 def state_slots(root: str | Path, max_episodes: int | None = None,
-                names: list[str] | None = None, progress: bool = True) -> Latents:
+                names: list[str] | None = None, progress: bool = True,
+                num_slots: int | None = None) -> Latents:
+    """State slots of a dataset: LanguageTable's named-object layout (``names``: the one-hot
+    order), or for a CLIPort dataset ``agents.slotdit.cliport_state``'s (``num_slots``)."""
     data = SandboxDataset(root)
+    if data.num_episodes and str(data.meta(0).get("task", "")).startswith("cliport"):
+        from agents.slotdit import cliport_state
+
+        return cliport_state.state_slots(root, max_episodes, num_slots, progress)
     n = data.num_episodes if max_episodes is None else min(max_episodes, data.num_episodes)
     names = names or state_slot_names(data)
     unknown = sorted({o for e in range(n) for o in data.objects(e)} - set(names))

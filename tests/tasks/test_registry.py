@@ -77,12 +77,13 @@ def test_snapshot_restores_an_episode_into_a_replica_env():
 
 
 def test_a_cliport_replica_reset_with_the_seed_reproduces_the_episode():
-    """CLIPort's replica (a look-ahead env, as the GT agents use on LanguageTable) samples the
-    same episode from the same seed; its pick-and-place controller has no mid-episode
-    snapshot."""
+    """CLIPort's replica (the GT-slots agents' look-ahead env) samples the same episode from the
+    same seed, and restored to the real env's state after a pick-and-place, the next
+    pick-and-place gives exactly the same scene in both."""
     from sandbox.env import TabletopEnv
 
-    env = registry.get_task("cliport-unseen").make_env(image_size=None)
+    spec = registry.get_task("cliport-unseen")
+    env = spec.make_env(image_size=None)
     shadow = TabletopEnv(env.unwrapped.task.replica(), image_size=None)
     assert shadow.task.name == env.unwrapped.task.name == "cliport-unseen-test"
     a, _ = env.reset(seed=5)
@@ -90,5 +91,12 @@ def test_a_cliport_replica_reset_with_the_seed_reproduces_the_episode():
     assert a["instruction"] == b["instruction"]
     assert all(np.array_equal(a["state"][k]["position"], b["state"][k]["position"])
                for k in a["state"])
-    with pytest.raises(NotImplementedError, match="cannot snapshot"):
-        env.unwrapped.snapshot()
+    oracle = registry.make_agent("oracle", spec, env, 0)
+    oracle.reset(a, {})
+    obs, *_ = env.step(oracle.act(a))
+    shadow.restore(env.snapshot())
+    action = oracle.act(obs)
+    a, *_ = env.step(action)
+    b, *_ = shadow.step(action)
+    assert all(np.array_equal(a["state"][k]["position"], b["state"][k]["position"])
+               for k in a["state"])
