@@ -19,7 +19,7 @@ from typing import Any
 
 from agents.checkpoint import CheckpointError, weights_digest
 from agents.control.checkpoints import image_size, read_manifest, resolve, task_family
-from agents.control.observers import ImageObserver, StateObserver
+from agents.control.observers import CLIPortStateObserver, ImageObserver, StateObserver
 from agents.control.slotdit_agent import ControlConfig, SlotDiTAgent
 from agents.slotdit import cliport_state
 
@@ -65,7 +65,7 @@ def _predictor(folder: Path, sampling_steps: int | None, guidance: str | None):
 
 def _observer(folders, latents: dict[str, Any], seed: int):
     if latents.get("representation") == "state" and latents.get("layout") == cliport_state.LAYOUT:
-        return cliport_state.StateObserver(latents["num_slots"])
+        return CLIPortStateObserver(latents["num_slots"])
     if latents.get("representation") == "state":
         return StateObserver(latents["names"], latents["num_slots"])
     if "slots" not in folders:

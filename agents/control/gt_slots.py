@@ -20,7 +20,7 @@ import numpy as np
 import torch
 
 from agents.control.observers import Observer, peek
-from agents.control.slotdit_agent import ControlConfig, Timings, slot_video
+from agents.control.slotdit_agent import ControlConfig, Timings, clip_deltas, slot_video
 
 
 class GTSlotsAgent:
@@ -91,12 +91,10 @@ class GTSlotsAgent:
         start = time.perf_counter()
         if self.cfg.mode == "open":
             actions = self.idm(torch.stack([self.current, future[-1]])[None])[:, 0]
-            out = actions.double().numpy()
         else:
             seq = torch.cat([self.current[None], future])
             actions = self.idm(torch.stack([seq[:-1], seq[1:]], 1))[:, 0][: self.cfg.execute]
-            out = np.clip(actions.double().numpy(), self.action_space.low,
-                          self.action_space.high)
+        out = clip_deltas(actions.double().numpy(), self.action_space, self.cfg.mode)
         self.timings.add("idm", start)
         return [a.astype(np.float32) for a in out]
 

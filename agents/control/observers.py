@@ -4,7 +4,8 @@
 its transition (the previous slots are the state), exactly as ``encode-latents`` did on the
 training videos. ``StateObserver`` arranges the privileged object states as the state-slot
 representation of ``agents.slotdit.latents`` (one slot per object on the table, then the
-effector), in the order the dataset recorded them.
+effector), in the order the dataset recorded them; ``CLIPortStateObserver`` as
+``agents.slotdit.cliport_state``'s (kind and colour, ordered by initial position).
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ from typing import Any, Protocol
 import numpy as np
 import torch
 
+from agents.slotdit import cliport_state
 from agents.slotdit.latents import state_frame_slots
 
 
@@ -59,6 +61,46 @@ class StateObserver:
         slots = state_frame_slots(pos.reshape(-1, 2), yaw, self.objects,
                                   np.asarray(effector, float), self.names, self.num_slots)
         return torch.from_numpy(slots)
+
+
+class CLIPortStateObserver:
+    """CLIPort's privileged observation -> ``cliport_state`` slots, in the order fixed at
+    reset (the objects' initial position), as the dataset's latents have them."""
+
+    needs_image = False
+
+    def __init__(self, num_slots: int) -> None:
+        self.num_slots = int(num_slots)
+        self.names: list[str] = []
+        self.kinds: list[str] = []
+        self.colours: list[str] = []
+
+    def reset(self, obs: dict[str, Any], info: dict[str, Any]) -> torch.Tensor:
+        state = self._state(obs)
+        on_table = [n for n, s in state.items() if int(s["on_table"])]
+        if len(on_table) + 1 > self.num_slots:
+            raise ObservationError(f"{len(on_table)} objects and the tip need "
+                                   f"{len(on_table) + 1} slots; the checkpoint has "
+                                   f"{self.num_slots}")
+        xy = np.array([np.asarray(state[n]["position"], float)[:2] for n in on_table])
+        self.names = [on_table[i] for i in cliport_state.slot_order(xy.reshape(-1, 2))]
+        self.kinds = [state[n]["kind"] for n in self.names]
+        self.colours = [state[n]["color"] for n in self.names]
+        return self.observe(obs)
+
+    def observe(self, obs: dict[str, Any]) -> torch.Tensor:
+        state = self._state(obs)
+        pos = np.array([np.asarray(state[n]["position"], float)[:3] for n in self.names])
+        return torch.from_numpy(cliport_state.frame_slots(
+            pos.reshape(-1, 3), self.kinds, self.colours,
+            np.asarray(obs["effector_translation"], float), self.num_slots))
+
+    @staticmethod
+    def _state(obs: dict[str, Any]) -> dict[str, Any]:
+        for key in ("state", "effector_translation"):
+            if key not in obs:
+                raise ObservationError(f"CLIPort state slots need obs[{key!r}]")
+        return obs["state"]
 
 
 class ImageObserver:

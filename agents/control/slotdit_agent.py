@@ -134,10 +134,7 @@ class SlotDiTAgent:
         return self._clip(action).astype(np.float32)
 
     def _clip(self, actions: np.ndarray) -> np.ndarray:
-        """Closed-loop effector deltas clipped to the action space (open loop: unchanged)."""
-        if hasattr(self.action_space, "low") and self.cfg.mode == "closed":
-            return np.clip(actions, self.action_space.low, self.action_space.high)
-        return actions
+        return clip_deltas(actions, self.action_space, self.cfg.mode)
 
     # -- planning ----------------------------------------------------------------------------
     @torch.no_grad()
@@ -171,6 +168,14 @@ class SlotDiTAgent:
         """The episode's frames with the observed and the predicted slot masks beside them
         (image slots only; state-slot agents return the frames unchanged)."""
         return slot_video(self.observer, frames, self.slot_history, self.plans, self.plan_starts)
+
+
+def clip_deltas(actions: np.ndarray, action_space, mode: str) -> np.ndarray:
+    """Closed-loop effector deltas clipped to the action space; open loop (a pick and a place,
+    which the primitive clips to its workspace itself): unchanged."""
+    if hasattr(action_space, "low") and mode == "closed":
+        return np.clip(actions, action_space.low, action_space.high)
+    return actions
 
 
 def medoid(actions: torch.Tensor) -> int:

@@ -15,7 +15,7 @@ which objects the instruction means without reading it.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Sequence
 
 import numpy as np
 import torch
@@ -96,45 +96,3 @@ def state_slots(root: str | Path, max_episodes: int | None = None,
     return Latents(torch.cat(slots), torch.tensor(np.concatenate([[0], np.cumsum(lengths)])),
                    torch.cat(actions), torch.cat(effector), instr, spec)
 
-
-class StateObserver:
-    """CLIPort's privileged observation -> state slots, in the order fixed at reset."""
-
-    needs_image = False
-
-    def __init__(self, num_slots: int) -> None:
-        self.num_slots = int(num_slots)
-        self.names: list[str] = []
-        self.kinds: list[str] = []
-        self.colours: list[str] = []
-
-    def reset(self, obs: Mapping[str, Any], info: Mapping[str, Any]) -> torch.Tensor:
-        state = self._state(obs)
-        on_table = [n for n, s in state.items() if int(s["on_table"])]
-        if len(on_table) + 1 > self.num_slots:
-            from agents.control.observers import ObservationError
-
-            raise ObservationError(f"{len(on_table)} objects and the tip need "
-                                   f"{len(on_table) + 1} slots; the checkpoint has "
-                                   f"{self.num_slots}")
-        xy = np.array([np.asarray(state[n]["position"], float)[:2] for n in on_table])
-        self.names = [on_table[i] for i in slot_order(xy.reshape(-1, 2))]
-        self.kinds = [state[n]["kind"] for n in self.names]
-        self.colours = [state[n]["color"] for n in self.names]
-        return self.observe(obs)
-
-    def observe(self, obs: Mapping[str, Any]) -> torch.Tensor:
-        state = self._state(obs)
-        pos = np.array([np.asarray(state[n]["position"], float)[:3] for n in self.names])
-        return torch.from_numpy(frame_slots(pos.reshape(-1, 3), self.kinds, self.colours,
-                                            np.asarray(obs["effector_translation"], float),
-                                            self.num_slots))
-
-    @staticmethod
-    def _state(obs: Mapping[str, Any]) -> Mapping[str, Any]:
-        from agents.control.observers import ObservationError
-
-        for key in ("state", "effector_translation"):
-            if key not in obs:
-                raise ObservationError(f"CLIPort state slots need obs[{key!r}]")
-        return obs["state"]

@@ -177,8 +177,10 @@ def state_slots(root: str | Path, max_episodes: int | None = None,
                 num_slots: int | None = None) -> Latents:
     """State slots of a dataset: LanguageTable's named-object layout (``names``: the one-hot
     order), or for a CLIPort dataset ``agents.slotdit.cliport_state``'s (``num_slots``)."""
+    from agents.control.checkpoints import task_family
+
     data = SandboxDataset(root)
-    if data.num_episodes and str(data.meta(0).get("task", "")).startswith("cliport"):
+    if data.num_episodes and task_family(str(data.meta(0).get("task", ""))) == "cliport":
         from agents.slotdit import cliport_state
 
         return cliport_state.state_slots(root, max_episodes, num_slots, progress)

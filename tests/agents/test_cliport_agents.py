@@ -11,6 +11,7 @@ import pytest
 import torch
 
 from agents.control.checkpoints import ENV_VAR, INDEX
+from agents.control.observers import CLIPortStateObserver
 from agents.idm.model import IDMConfig
 from agents.idm.train import train_idm
 from agents.ship import ship
@@ -63,7 +64,7 @@ def test_the_envs_observer_gives_the_datasets_slots(cliport_dataset):
     env = get_task("cliport-seen-train").make_env(image_size=None)
     try:
         obs, info = env.reset(seed=data.seed(0))
-        observer = cliport_state.StateObserver(lat.spec["num_slots"])
+        observer = CLIPortStateObserver(lat.spec["num_slots"])
         slots = observer.reset(obs, info)
     finally:
         env.close()
