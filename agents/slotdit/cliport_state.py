@@ -88,11 +88,9 @@ def state_slots(root: str | Path, max_episodes: int | None = None,
         actions.append(torch.from_numpy(np.array(table["action"], np.float32).reshape(t_len, -1)))
         effector.append(torch.from_numpy(tip[:, :2].copy()))
         instr.append(data.instruction(e))
-    lengths = [len(s) for s in slots]
     spec = {"representation": "state", "layout": LAYOUT, "source": str(root),
             "num_slots": num_slots, "slot_dim": SLOT_DIM, "kinds": list(KINDS),
             "method": "privileged object states: position, kind, RGB colour; one slot per "
                       "object, ordered by initial position"}
-    return Latents(torch.cat(slots), torch.tensor(np.concatenate([[0], np.cumsum(lengths)])),
-                   torch.cat(actions), torch.cat(effector), instr, spec)
+    return Latents.from_episodes(slots, actions, effector, instr, spec)
 

@@ -32,6 +32,11 @@ STATE_CENTRE = (0.375, 0.0)
 STATE_SCALE = (0.15, 0.3)
 
 
+def episode_offsets(lengths) -> torch.Tensor:
+    """(E + 1,) int64 episode boundaries from the episodes' frame counts."""
+    return torch.tensor(np.concatenate([[0], np.cumsum(lengths)]), dtype=torch.int64)
+
+
 @dataclass
 class Latents:
     slots: torch.Tensor                 # (N, S, D)
@@ -77,10 +82,18 @@ class Latents:
         return cls(t["slots"], t["offsets"], t["actions"], t["effector"],
                    json.loads(meta["instructions"]), json.loads(meta.get("spec", "{}")))
 
+    @classmethod
+    def from_episodes(cls, slots: list[torch.Tensor], actions: list[torch.Tensor],
+                      effector: list[torch.Tensor], instructions: list[str],
+                      spec: dict[str, Any]) -> "Latents":
+        """Latents from per-episode tensors (each (T_e, ...)), concatenated in order."""
+        return cls(torch.cat(slots), episode_offsets([len(x) for x in slots]),
+                   torch.cat(actions), torch.cat(effector), list(instructions), spec)
+
     def split(self, episodes: list[int]) -> "Latents":
         parts = [self.episode(e) for e in episodes]
         lengths = [p.stop - p.start for p in parts]
-        offsets = torch.tensor(np.concatenate([[0], np.cumsum(lengths)]), dtype=torch.int64)
+        offsets = episode_offsets(lengths)
         cat = lambda x: torch.cat([x[p] for p in parts])  # noqa: E731
         return Latents(cat(self.slots), offsets, cat(self.actions), cat(self.effector),
                        [self.instructions[e] for e in episodes], dict(self.spec))
@@ -98,7 +111,7 @@ class Latents:
             rows.append(keep)
             lengths.append(len(keep))
         idx = torch.as_tensor(np.concatenate(rows))
-        offsets = torch.tensor(np.concatenate([[0], np.cumsum(lengths)]), dtype=torch.int64)
+        offsets = episode_offsets(lengths)
         spec = {**self.spec, "frame_stride": int(self.spec.get("frame_stride", 1)) * stride}
         return Latents(self.slots[idx], offsets, self.actions[idx], self.effector[idx],
                        list(self.instructions), spec)
@@ -112,7 +125,7 @@ class Latents:
             raise ValueError(f"latents of different layouts (slots, slot values, action "
                              f"values): {sorted(shapes)}")
         lengths = np.concatenate([np.diff(p.offsets.numpy()) for p in parts])
-        offsets = torch.tensor(np.concatenate([[0], np.cumsum(lengths)]), dtype=torch.int64)
+        offsets = episode_offsets(lengths)
         return Latents(torch.cat([p.slots for p in parts]), offsets,
                        torch.cat([p.actions for p in parts]),
                        torch.cat([p.effector for p in parts]),
@@ -142,12 +155,10 @@ def encode_slots(model, root: str | Path, checkpoint: str = "", seed: int = 0,
         a, s = _episode_rows(data, e)
         actions.append(torch.from_numpy(a))
         effector.append(torch.from_numpy(s))
-    lengths = [len(s) for s in slots]
     spec = {"representation": "slots", "source": str(root), "slot_checkpoint": str(checkpoint),
             "num_slots": model.cfg.num_slots, "slot_dim": model.cfg.slot_dim,
             "method": model.cfg.method, "seed": seed}
-    return Latents(torch.cat(slots), torch.tensor(np.concatenate([[0], np.cumsum(lengths)])),
-                   torch.cat(actions), torch.cat(effector), clips.instructions, spec)
+    return Latents.from_episodes(slots, actions, effector, clips.instructions, spec)
 
 
 def state_slot_names(data: SandboxDataset) -> list[str]:
@@ -201,9 +212,7 @@ def state_slots(root: str | Path, max_episodes: int | None = None,
         actions.append(torch.from_numpy(a))
         effector.append(torch.from_numpy(s))
         instr.append(data.instruction(e))
-    lengths = [len(s) for s in slots]
     spec = {"representation": "state", "source": str(root), "names": names,
             "num_slots": num_slots, "slot_dim": 4 + len(names),
             "method": "privileged object states, one slot per object"}
-    return Latents(torch.cat(slots), torch.tensor(np.concatenate([[0], np.cumsum(lengths)])),
-                   torch.cat(actions), torch.cat(effector), instr, spec)
+    return Latents.from_episodes(slots, actions, effector, instr, spec)
