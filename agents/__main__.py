@@ -1,5 +1,5 @@
 """Training and scoring commands: ``python -m agents {train-slots,eval-slots,encode-latents,
-train-slotdit,imagine-latents,train-idm,ship,plot-curves,plot-success} ...``.
+train-slotdit,imagine-latents,train-idm,train-readout,ship,plot-curves,plot-success} ...``.
 
 Training commands set glibc's malloc to keep freed memory (``MALLOC_MMAP_MAX_=0``,
 ``MALLOC_TRIM_THRESHOLD_``, ``MALLOC_TOP_PAD_``), which more than halves CPU step times of
@@ -17,7 +17,8 @@ from pathlib import Path
 
 MALLOC_ENV = {"MALLOC_MMAP_MAX_": "0", "MALLOC_TRIM_THRESHOLD_": "100000000000",
               "MALLOC_TOP_PAD_": "1000000000"}
-TRAINING = ("train-slots", "train-slotdit", "encode-latents", "imagine-latents", "train-idm")
+TRAINING = ("train-slots", "train-slotdit", "encode-latents", "imagine-latents", "train-idm",
+            "train-readout")
 
 
 def _tune_malloc(argv: list[str]) -> None:
@@ -155,6 +156,22 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--pairs", default="auto", choices=["auto", "consecutive", "first_last"],
                    help="frame pairs: consecutive (LanguageTable), first and last of each "
                         "pick-and-place (CLIPort); auto picks by the action's size")
+    p.add_argument("--max-minutes", type=float)
+    p.add_argument("--threads", type=int)
+    p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--no-malloc-tuning", action="store_true")
+
+    p = sub.add_parser("train-readout",
+                       help="train the object-state readout of image slots (resumable)")
+    p.add_argument("--slots-latents", required=True, help="image-slot latents of a dataset")
+    p.add_argument("--state-latents", required=True, help="state latents of the same dataset")
+    p.add_argument("--val-slots-latents", help="validation image-slot latents")
+    p.add_argument("--val-state-latents", help="validation state latents of the same frames")
+    p.add_argument("--out", required=True)
+    p.add_argument("--steps", type=int, default=4000)
+    p.add_argument("--batch-size", type=int, default=256)
+    p.add_argument("--lr", type=float, default=1e-3)
+    p.add_argument("--val-every", type=int, default=500)
     p.add_argument("--max-minutes", type=float)
     p.add_argument("--threads", type=int)
     p.add_argument("--no-progress", action="store_true")
@@ -326,6 +343,19 @@ def main(argv: list[str] | None = None) -> int:
                            val_latents=args.val_latents, val_every=args.val_every,
                            progress=not args.no_progress, max_minutes=args.max_minutes,
                            pairs=args.pairs, init=args.init)
+        print(json.dumps(result, indent=2, default=str))
+        return 0
+
+    if args.command == "train-readout":
+        from agents.slots.readout_train import train_readout
+
+        try:
+            result = train_readout(args.slots_latents, args.state_latents, args.out,
+                                   args.val_slots_latents, args.val_state_latents, args.steps,
+                                   args.batch_size, args.lr, val_every=args.val_every,
+                                   progress=not args.no_progress, max_minutes=args.max_minutes)
+        except (ValueError, FileNotFoundError) as exc:
+            raise SystemExit(f"train-readout: {exc}") from exc
         print(json.dumps(result, indent=2, default=str))
         return 0
 

@@ -2,7 +2,10 @@
 
 - ``slotdit``: image slots of the shipped slot model, SlotDiT on them, the IDM;
 - ``slotdit-state``: the same pipeline on privileged state slots;
-- ``gt-slots`` / ``gt-slots-state``: the oracle's true future observations instead of SlotDiT.
+- ``slotdit-readout``: the state-slot pipeline from the camera: image slots read out to object
+  states (``agents.slots.readout``), then the state SlotDiT and IDM;
+- ``gt-slots`` / ``gt-slots-state`` / ``gt-slots-readout``: the oracle's true future
+  observations instead of SlotDiT.
 
 Each is ``factory(env, seed, **options)``; options (from ``sandbox eval --agent-option``)
 override ``ControlConfig`` fields, e.g. ``sampling_steps=10`` or ``execute=4``. Each factory
@@ -19,7 +22,8 @@ from typing import Any
 
 from agents.checkpoint import CheckpointError, weights_digest
 from agents.control.checkpoints import image_size, read_manifest, resolve, task_family
-from agents.control.observers import CLIPortStateObserver, ImageObserver, StateObserver
+from agents.control.observers import (CLIPortStateObserver, ImageObserver, ReadoutObserver,
+                                      StateObserver)
 from agents.control.slotdit_agent import ControlConfig, SlotDiTAgent
 from agents.slotdit import cliport_state
 
@@ -63,7 +67,34 @@ def _predictor(folder: Path, sampling_steps: int | None, guidance: str | None):
     return load_predictor(folder, sampling_steps, guidance)
 
 
+@lru_cache(maxsize=8)
+def _readout(folder: Path):
+    from agents.slots.readout import load_readout
+
+    return load_readout(folder)
+
+
+def _readout_observer(folders, latents: dict[str, Any], seed: int) -> ReadoutObserver:
+    """Image slots -> the IDM's state slots; refuses a readout of another slot model's slots or
+    of another state layout."""
+    if "slots" not in folders:
+        raise CheckpointError("a readout agent needs a 'slots' checkpoint in its index entry")
+    readout, meta = _readout(folders["readout"])
+    trained_on = meta.get("slot_weights_sha256")
+    if trained_on and trained_on != weights_digest(folders["slots"]):
+        raise CheckpointError(f"readout {folders['readout']} was trained on the slots of "
+                              f"{meta.get('slot_checkpoint')!r}, not of {folders['slots']} "
+                              f"(weights differ)")
+    if list(readout.cfg.names) != list(latents.get("names", ())):
+        raise CheckpointError(f"readout {folders['readout']} reads {list(readout.cfg.names)}; "
+                              f"the IDM's state slots are {latents.get('names')}")
+    image = ImageObserver(_slot_model(folders["slots"]), image_size(folders["slots"]), seed)
+    return ReadoutObserver(image, readout, latents["num_slots"])
+
+
 def _observer(folders, latents: dict[str, Any], seed: int):
+    if "readout" in folders:
+        return _readout_observer(folders, latents, seed)
     if latents.get("representation") == "state" and latents.get("layout") == cliport_state.LAYOUT:
         return CLIPortStateObserver(latents["num_slots"])
     if latents.get("representation") == "state":
@@ -92,7 +123,7 @@ def _build(name: str, env, seed: int, options: dict[str, Any], ground_truth: boo
         from sandbox.registry import get_task
 
         oracle = get_task(env.unwrapped.task.name).make_oracle
-        size = observer.image_size if isinstance(observer, ImageObserver) else None
+        size = getattr(observer, "image_size", None)
         return GTSlotsAgent(env, observer, idm, oracle, seed, cfg, image_size=size)
     predictor = _predictor(folders["predictor"], cfg.sampling_steps, cfg.guidance)
     _check_same_latents(predictor.spec, idm_spec, name)
@@ -111,7 +142,8 @@ def _size_for(name: str, task_name: str):
     latents = _read_latents(folders["idm"])
     if latents.get("representation") == "state":
         _check_state_names(latents, task_name)
-        return None
+        if "readout" not in folders:
+            return None
     return image_size(folders["slots"])
 
 
@@ -162,3 +194,5 @@ make_slotdit_agent = _factory("slotdit", ground_truth=False)
 make_slotdit_state_agent = _factory("slotdit-state", ground_truth=False)
 make_gt_slots_agent = _factory("gt-slots", ground_truth=True)
 make_gt_slots_state_agent = _factory("gt-slots-state", ground_truth=True)
+make_slotdit_readout_agent = _factory("slotdit-readout", ground_truth=False)
+make_gt_slots_readout_agent = _factory("gt-slots-readout", ground_truth=True)

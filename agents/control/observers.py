@@ -6,6 +6,8 @@ training videos. ``StateObserver`` arranges the privileged object states as the 
 representation of ``agents.slotdit.latents`` (one slot per object on the table, then the
 effector), in the order the dataset recorded them; ``CLIPortStateObserver`` as
 ``agents.slotdit.cliport_state``'s (kind and colour, ordered by initial position).
+``ReadoutObserver`` gives the same state slots from the camera alone: the slot model's slots,
+read out to object states by a ``StateReadout``.
 """
 
 from __future__ import annotations
@@ -29,6 +31,20 @@ class Observer(Protocol):
     def observe(self, obs: dict[str, Any]) -> torch.Tensor: ...
 
 
+def objects_on_table(info: dict[str, Any], names: list[str], num_slots: int) -> list[str]:
+    """The episode's objects (``info['blocks_on_table']``), checked against the state-slot names
+    and slot count a checkpoint was trained on."""
+    objects = list(info.get("blocks_on_table", []))
+    unknown = sorted(set(objects) - set(names))
+    if unknown:
+        raise ObservationError(f"objects {unknown} are not among the state-slot names the "
+                               f"checkpoint was trained on: {names}")
+    if len(objects) + 1 > num_slots:
+        raise ObservationError(f"{len(objects)} objects and the effector need "
+                               f"{len(objects) + 1} slots; the checkpoint has {num_slots}")
+    return objects
+
+
 class StateObserver:
     """Privileged state -> state slots ``[x, y, cos yaw, sin yaw, one-hot name]``."""
 
@@ -39,16 +55,7 @@ class StateObserver:
         self.objects: list[str] = []
 
     def reset(self, obs: dict[str, Any], info: dict[str, Any]) -> torch.Tensor:
-        objects = list(info.get("blocks_on_table", []))
-        unknown = sorted(set(objects) - set(self.names))
-        if unknown:
-            raise ObservationError(f"objects {unknown} are not among the state-slot names the "
-                                   f"checkpoint was trained on: {self.names}")
-        if len(objects) + 1 > self.num_slots:
-            raise ObservationError(f"{len(objects)} objects and the effector need "
-                                   f"{len(objects) + 1} slots; the checkpoint has "
-                                   f"{self.num_slots}")
-        self.objects = objects
+        self.objects = objects_on_table(info, self.names, self.num_slots)
         return self.observe(obs)
 
     def observe(self, obs: dict[str, Any]) -> torch.Tensor:
@@ -139,15 +146,51 @@ class ImageObserver:
         return slots[0]
 
 
+class ReadoutObserver:
+    """Camera frame -> image slots (an ``ImageObserver``) -> state slots through a
+    ``StateReadout``; which objects are on the table comes from ``info`` at reset (as for
+    ``StateObserver``), where each one is comes from the image."""
+
+    needs_image = True
+
+    def __init__(self, image: ImageObserver, readout, num_slots: int) -> None:
+        self.image, self.readout, self.num_slots = image, readout.eval(), int(num_slots)
+        self.names = list(readout.cfg.names)
+        self.objects: list[str] = []
+        self.image_history: list[torch.Tensor] = []   # the image slots behind each observation
+
+    @property
+    def image_size(self) -> tuple[int, int] | None:
+        return self.image.image_size
+
+    def reset(self, obs: dict[str, Any], info: dict[str, Any]) -> torch.Tensor:
+        self.objects = objects_on_table(info, self.names, self.num_slots)
+        self.image_history = []
+        return self._read(self.image.reset(obs, info))
+
+    def observe(self, obs: dict[str, Any]) -> torch.Tensor:
+        return self._read(self.image.observe(obs))
+
+    def _read(self, slots: torch.Tensor) -> torch.Tensor:
+        from agents.slots.readout import to_state_slots
+
+        self.image_history.append(slots)
+        return to_state_slots(self.readout, slots, self.objects, self.num_slots)
+
+
 def peek(observer, observations: list[dict[str, Any]]) -> torch.Tensor:
     """Slots (N, S, D) of ``observations`` that continue from the observer's present state,
     leaving that state as it was (for looking ahead in a shadow env)."""
-    if isinstance(observer, ImageObserver):
-        prev, out = observer.prev, []
+    image = observer.image if isinstance(observer, ReadoutObserver) else observer
+    if isinstance(image, ImageObserver):
+        prev, out = image.prev, []
+        history = list(getattr(observer, "image_history", []))
         try:
             for obs in observations:
                 out.append(observer.observe(obs))
         finally:
-            observer.prev = prev
+            image.prev = prev
+            if isinstance(observer, ReadoutObserver):
+                observer.image_history = history
         return torch.stack(out)
     return torch.stack([observer.observe(obs) for obs in observations])

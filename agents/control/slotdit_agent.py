@@ -200,6 +200,10 @@ def moving_average(actions: torch.Tensor, width: int) -> torch.Tensor:
 
 
 def slot_video(observer, frames, observed, plans, starts) -> list[np.ndarray]:
+    """Frames | observed slot masks | predicted slot masks. A readout agent plans in states:
+    its frames get the masks of the image slots it read and no predicted panel."""
+    if getattr(observer, "image", None) is not None:
+        observer, observed, plans = observer.image, observer.image_history, None
     model = getattr(observer, "model", None)
     if model is None or not frames or not observed:
         return frames
@@ -207,6 +211,8 @@ def slot_video(observer, frames, observed, plans, starts) -> list[np.ndarray]:
 
     n = min(len(frames), len(observed))
     seen = mask_panels(model, torch.stack(observed[:n]), frames[:n])
+    if plans is None:                      # nothing predicted in slot space
+        return side_by_side(frames, seen)
     predicted: list[np.ndarray | None] = [None] * len(frames)
     for plan, t0 in zip(plans, starts):
         idx = [t0 + 1 + k for k in range(len(plan)) if t0 + 1 + k < len(frames)]

@@ -1,6 +1,6 @@
 """The SlotDiT agents in the loop, end to end through ``sandbox eval``, with real (tiny)
 trained checkpoints shipped into a checkpoint folder: slot model, SlotDiT and IDM on image
-slots, and the same on state slots. Also: actions reach the joints through mink's IK, and
+slots, the same on state slots, and a readout from image slots to state slots. Also: actions reach the joints through mink's IK, and
 missing, corrupt and wrong-task checkpoints give clear errors."""
 
 import json
@@ -19,6 +19,7 @@ from agents.slotdit.diffusion import DiffusionConfig
 from agents.slotdit.latents import encode_slots, state_slots
 from agents.slotdit.model import DiTConfig
 from agents.slotdit.train import TrainConfig, train_slotdit
+from agents.slots.readout_train import train_readout
 from agents.slots.train import load_model, train_slots
 from sandbox import cli
 from sandbox.evaluate import task_episode_seed
@@ -47,13 +48,17 @@ def checkpoints(lt_dataset, tiny_slot_config, tmp_path_factory):
                       ckpt_every=4, progress=False)
         train_idm(lat, work / f"idm_{name}", IDM, steps=4, batch_size=8, val_every=4,
                   progress=False)
-    for run in ("slots", "dit_img", "idm_img", "dit_state", "idm_state"):
+    train_readout(slots, state, work / "readout", steps=4, val_every=4, progress=False)
+    for run in ("slots", "dit_img", "idm_img", "dit_state", "idm_state", "readout"):
         ship(work / run, root / run, ["(test)"], {})
     index = {"language_table": {
         "slotdit": {"slots": "slots", "predictor": "dit_img", "idm": "idm_img"},
         "gt-slots": {"slots": "slots", "idm": "idm_img"},
         "slotdit-state": {"predictor": "dit_state", "idm": "idm_state"},
-        "gt-slots-state": {"idm": "idm_state"}}}
+        "gt-slots-state": {"idm": "idm_state"},
+        "slotdit-readout": {"slots": "slots", "readout": "readout", "predictor": "dit_state",
+                            "idm": "idm_state"},
+        "gt-slots-readout": {"slots": "slots", "readout": "readout", "idm": "idm_state"}}}
     (root / INDEX).write_text(json.dumps(index))
     return root
 
@@ -65,7 +70,8 @@ def _eval(tmp_path, agent, *extra):
     return code, out
 
 
-@pytest.mark.parametrize("agent", ["slotdit", "slotdit-state", "gt-slots", "gt-slots-state"])
+@pytest.mark.parametrize("agent", ["slotdit", "slotdit-state", "gt-slots", "gt-slots-state",
+                                   "slotdit-readout", "gt-slots-readout"])
 def test_each_agent_runs_an_episode_through_the_cli(agent, checkpoints, tmp_path, monkeypatch):
     monkeypatch.setenv(ENV_VAR, str(checkpoints))
     code, out = _eval(tmp_path, agent, "--agent-option", "sampling_steps=2")
@@ -78,7 +84,8 @@ def test_each_agent_runs_an_episode_through_the_cli(agent, checkpoints, tmp_path
     # the image agents get the camera size their slot model was trained on (the data's 96x96)
     assert meta["image_size"] == "default"
     image_agent = agent in ("slotdit", "gt-slots")
-    assert meta["observation_sizes"] == {TASK: [96, 96] if image_agent else None}
+    from_camera = image_agent or agent.endswith("-readout")
+    assert meta["observation_sizes"] == {TASK: [96, 96] if from_camera else None}
     used = meta["agent_checkpoints"][TASK]          # the run records the weights it used
     assert set(used) == set(json.loads((checkpoints / INDEX).read_text())["language_table"][agent])
     assert used["idm"]["trained_steps"] == 4 and len(used["idm"]["weights_sha256"]) == 16
@@ -105,6 +112,8 @@ def test_each_agent_runs_an_episode_through_the_cli(agent, checkpoints, tmp_path
         frame = next(video.decode(video=0))
     if image_agent:                           # camera | observed slot masks | predicted masks
         assert frame.height == 96 and frame.width > 2 * 96
+    elif from_camera:                         # camera | the masks of the slots it read
+        assert frame.height == 96 and 96 + 100 < frame.width < 96 + 200     # one ~122 px panel
     else:
         assert (frame.height, frame.width) == (180, 320)
 
@@ -175,6 +184,23 @@ def test_missing_corrupt_and_wrong_task_checkpoints_give_clear_errors(checkpoint
     manifest.write_text(json.dumps({**json.loads(manifest.read_text()), "task": "cliport-seen"}))
     with pytest.raises(CheckpointError, match="trained on 'cliport-seen'.*cannot drive"):
         resolve("slotdit-state", "language_table", broken)
+
+
+def test_a_readout_of_another_slot_model_is_refused(checkpoints, tmp_path, monkeypatch):
+    other = tmp_path / "other"
+    shutil.copytree(checkpoints, other)
+    monkeypatch.setenv(ENV_VAR, str(other))
+    config = other / "readout" / "config.json"
+    meta = json.loads(config.read_text())
+    assert meta["slot_weights_sha256"] == json.loads(
+        (checkpoints / "readout" / "config.json").read_text())["slot_weights_sha256"]
+    config.write_text(json.dumps({**meta, "slot_weights_sha256": "0" * 16}))
+    env = get_task(TASK).make_env(image_size=(96, 96))
+    try:
+        with pytest.raises(CheckpointError, match="was trained on the slots of .*weights differ"):
+            make_agent("slotdit-readout", get_task(TASK), env, seed=0)
+    finally:
+        env.close()
 
 
 def test_a_suite_reports_cells_it_cannot_run(checkpoints, tmp_path, monkeypatch):
