@@ -16,15 +16,18 @@ $(STAMP): pyproject.toml
 
 setup: $(STAMP)
 
-# A headless evaluation batch: the scripted oracle on five tasks, then the SlotDiT agent (the
-# shipped checkpoints) on Block-4 block-to-block with the same seeds; videos (the agent's with
-# its slot masks beside the camera), results.json, a results table and a bar chart for each.
+# A headless evaluation batch: the scripted oracle on five tasks, then the SlotDiT agent and the
+# camera-to-state agent (slotdit-readout; the shipped checkpoints) on Block-4 block-to-block with
+# the same seeds; videos (the agents' with their slot masks beside the camera), results.json, a
+# results table and a bar chart for each.
 demo: $(STAMP)
 	$(VPY) -m sandbox eval --task lt-block4-b2b,lt-block8-b2bR,lt-block8-separate,lt-nchoosek-test-b2R,cliport-unseen \
 	  --agent oracle --episodes 6 --seed 0 --workers 2 --caption --out runs/demo
 	$(VPY) -m sandbox eval --task lt-block4-b2b --agent slotdit --episodes 6 --seed 0 --workers 2 \
 	  --caption --out runs/demo-slotdit
-	@cat runs/demo/results.md runs/demo-slotdit/results.md
+	$(VPY) -m sandbox eval --task lt-block4-b2b --agent slotdit-readout --episodes 6 --seed 0 \
+	  --workers 2 --caption --out runs/demo-slotdit-readout
+	@cat runs/demo/results.md runs/demo-slotdit/results.md runs/demo-slotdit-readout/results.md
 
 test: $(STAMP)
 	$(VPY) -m pytest -q

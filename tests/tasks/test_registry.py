@@ -46,7 +46,8 @@ def test_unknown_names_list_the_valid_ones():
     with pytest.raises(KeyError, match="valid tasks: cliport-full, .*lt-block4-b2R"):
         registry.get_task("lt-block4-push")
     spec = registry.get_task("lt-block4-b2b")
-    with pytest.raises(KeyError, match="valid agents: gt-slots, gt-slots-state, oracle, random, slotdit, slotdit-state"):
+    with pytest.raises(KeyError, match="valid agents: gt-slots, gt-slots-readout, gt-slots-state, "
+                                      "oracle, random, slotdit, slotdit-readout, slotdit-state"):
         registry.make_agent("slotdit-xl", spec, None, 0)
 
 
