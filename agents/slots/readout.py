@@ -104,6 +104,8 @@ def state_targets(state: torch.Tensor, names: tuple[str, ...]) -> tuple[torch.Te
     """State slots (B, S, 4 + len(names)) -> each frame's objects: poses (B, K, 4) and name
     indices (B, K). Every frame must have the same K objects (one dataset of one task)."""
     onehot = state[..., POSE:]
+    if onehot.shape[-1] != len(names):
+        raise ValueError(f"state latents have {onehot.shape[-1]} names, the readout {len(names)}")
     present = onehot.sum(-1) > 0.5                                            # (B, S)
     counts = present.sum(1)
     if not bool((counts == counts[0]).all()):
@@ -113,8 +115,6 @@ def state_targets(state: torch.Tensor, names: tuple[str, ...]) -> tuple[torch.Te
     order = torch.argsort((~present).to(torch.int8), dim=1, stable=True)[:, :k]  # present first
     pose = torch.gather(state[..., :POSE], 1, order[..., None].expand(-1, -1, POSE))
     name = torch.gather(onehot.argmax(-1), 1, order)
-    if onehot.shape[-1] != len(names):
-        raise ValueError(f"state latents have {onehot.shape[-1]} names, the readout {len(names)}")
     return pose, name
 
 

@@ -21,8 +21,8 @@ from tqdm import tqdm
 from agents import checkpoint as ckpt
 from agents.csvlog import CsvLog
 from agents.slotdit.latents import STATE_SCALE, Latents
-from agents.slots.readout import (KIND, ReadoutConfig, StateReadout, choose, load_readout,
-                                  match, save_readout, state_targets)
+from agents.slots.readout import (KIND, ReadoutConfig, StateReadout, choose, match,
+                                  save_readout, state_targets)
 
 
 def paired(slots_file: str | Path, state_file: str | Path) -> tuple[Latents, Latents]:
@@ -101,9 +101,7 @@ def train_readout(slots_latents: str | Path, state_latents: str | Path, out: str
         if tuple(done["config"].get("names", ())) != names or \
                 done.get("slot_checkpoint") != img.spec.get("slot_checkpoint"):
             raise ValueError(f"{out} holds a readout of other latents; use a new --out")
-        model, _ = load_readout(out)
-        model.train()
-        opt = torch.optim.Adam(model.parameters(), lr=lr)
+        ckpt.load_weights(out, model)
         opt.load_state_dict(state["optimizer"])
         step, wall = int(state["step"]), float(state["wall_s"])
     slot_ckpt = img.spec.get("slot_checkpoint", "")

@@ -58,6 +58,11 @@ def test_a_readout_learns_where_objects_are_from_the_slots(fresh):
     # untrained head; 48 block placements are too few to generalise from (held out: about the
     # centre guess's error), so the blocks' generalisation is tested on the shipped readout
     assert res["effector_cm_median"] < 0.3 * untrained["effector_cm_median"], (res, untrained)
+    # the run resumes where it stopped when asked for more steps
+    more = train_readout(*train, work / "run", *val, steps=450, val_every=150, progress=False)
+    steps = [int(line.split(",")[0]) for line in
+             (work / "run" / "val.csv").read_text().splitlines()[1:]]
+    assert more["step"] == 450 and steps == [150, 300, 450]
 
 
 def test_the_shipped_readout_finds_objects_on_new_episodes(fresh):
