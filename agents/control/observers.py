@@ -145,6 +145,13 @@ class ImageObserver:
         self.prev = slots
         return slots[0]
 
+    def snapshot(self) -> torch.Tensor | None:
+        """The state ``observe`` carries forward (the previous slots), for ``restore``."""
+        return self.prev
+
+    def restore(self, state: torch.Tensor | None) -> None:
+        self.prev = state
+
 
 class ReadoutObserver:
     """Camera frame -> image slots (an ``ImageObserver``) -> state slots through a
@@ -171,6 +178,13 @@ class ReadoutObserver:
     def observe(self, obs: dict[str, Any]) -> torch.Tensor:
         return self._read(self.image.observe(obs))
 
+    def snapshot(self) -> tuple[torch.Tensor | None, int]:
+        return self.image.snapshot(), len(self.image_history)
+
+    def restore(self, state: tuple[torch.Tensor | None, int]) -> None:
+        self.image.restore(state[0])
+        del self.image_history[state[1]:]
+
     def _read(self, slots: torch.Tensor) -> torch.Tensor:
         from agents.slots.readout import to_state_slots
 
@@ -180,17 +194,12 @@ class ReadoutObserver:
 
 def peek(observer, observations: list[dict[str, Any]]) -> torch.Tensor:
     """Slots (N, S, D) of ``observations`` that continue from the observer's present state,
-    leaving that state as it was (for looking ahead in a shadow env)."""
-    image = observer.image if isinstance(observer, ReadoutObserver) else observer
-    if isinstance(image, ImageObserver):
-        prev, out = image.prev, []
-        history = list(getattr(observer, "image_history", []))
-        try:
-            for obs in observations:
-                out.append(observer.observe(obs))
-        finally:
-            image.prev = prev
-            if isinstance(observer, ReadoutObserver):
-                observer.image_history = history
-        return torch.stack(out)
-    return torch.stack([observer.observe(obs) for obs in observations])
+    leaving that state as it was (for looking ahead in a shadow env). Observers that carry state
+    between observations have ``snapshot``/``restore``; the state observers carry none."""
+    stateful = hasattr(observer, "snapshot")
+    saved = observer.snapshot() if stateful else None
+    try:
+        return torch.stack([observer.observe(obs) for obs in observations])
+    finally:
+        if stateful:
+            observer.restore(saved)

@@ -106,12 +106,6 @@ def _paths(files: str | Path | list[str | Path]) -> list[str | Path]:
     return [files] if isinstance(files, (str, Path)) else list(files)
 
 
-def _held_out(lat: Latents) -> tuple[Latents, Latents]:
-    k = max(1, lat.num_episodes // 10)
-    return (lat.split(list(range(lat.num_episodes - k))),
-            lat.split(list(range(lat.num_episodes - k, lat.num_episodes))))
-
-
 def _init_from(model: InverseDynamics, init: str | Path, spec: dict[str, Any]) -> dict[str, Any]:
     """Load the weights (and action statistics) of an IDM to fine-tune, checked against this
     run's architecture and latents."""
@@ -141,7 +135,7 @@ def train_idm(latents: str | Path | list[str | Path], out: str | Path,
         vfiles = _paths(val_latents)
         train, val = lat, Latents.concat([Latents.load(f) for f in vfiles])
     else:
-        splits = [_held_out(p) for p in parts]
+        splits = [p.held_out() for p in parts]
         train = Latents.concat([t for t, _ in splits])
         val = Latents.concat([v for _, v in splits])
     s, d = lat.slots.shape[1:]

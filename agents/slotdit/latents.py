@@ -98,6 +98,12 @@ class Latents:
         return Latents(cat(self.slots), offsets, cat(self.actions), cat(self.effector),
                        [self.instructions[e] for e in episodes], dict(self.spec))
 
+    def held_out(self) -> tuple["Latents", "Latents"]:
+        """(train, validation): the last 10% of the episodes (at least one) held out."""
+        k = max(1, self.num_episodes // 10)
+        return (self.split(list(range(self.num_episodes - k))),
+                self.split(list(range(self.num_episodes - k, self.num_episodes))))
+
     def strided(self, stride: int) -> "Latents":
         """Every ``stride``-th frame of each episode from its first, and its last frame (the
         settled scene), with those rows' actions; the spec records ``frame_stride``. For a

@@ -84,10 +84,7 @@ def train_readout(slots_latents: str | Path, state_latents: str | Path, out: str
     if val_slots is not None:
         vimg, vst = paired(val_slots, val_state)
     else:
-        k = max(1, img.num_episodes // 10)
-        keep, held = list(range(img.num_episodes - k)), list(range(img.num_episodes - k,
-                                                                   img.num_episodes))
-        img, vimg, st, vst = img.split(keep), img.split(held), st.split(keep), st.split(held)
+        (img, vimg), (st, vst) = img.held_out(), st.held_out()
     names = tuple(st.spec["names"])
     cfg = ReadoutConfig(slot_dim=int(img.slots.shape[-1]), names=names, hidden=hidden,
                         depth=depth)
