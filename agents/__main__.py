@@ -376,14 +376,17 @@ def main(argv: list[str] | None = None) -> int:
         import numpy as np
 
         from agents.checkpoint import CheckpointError
+        from agents.control.checkpoints import check_framing
         from agents.slots.clips import EpisodeClips
         from agents.slots.scoring import score
         from agents.slots.train import load_model, validation_picture
         from sandbox.atomic import write_text_atomic
+        from sandbox.dataset.reader import SandboxDataset
 
         try:
             model = load_model(args.checkpoint)
-        except CheckpointError as exc:
+            check_framing(args.checkpoint, SandboxDataset(args.data))
+        except (CheckpointError, ValueError) as exc:
             raise SystemExit(str(exc)) from exc
         length = args.clip_length or model.cfg.clip_length
         clips = EpisodeClips.load(args.data, model.cfg)

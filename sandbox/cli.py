@@ -14,6 +14,7 @@ from typing import Sequence
 
 from sandbox.evaluate import TASK_DEFAULT
 from sandbox.registry import UnknownNameError
+from sandbox.render import FRAMINGS
 
 
 
@@ -87,6 +88,10 @@ def build_parser() -> argparse.ArgumentParser:
                     help="observation image size, also the video size (default: the task's "
                     "own, 180x320 for LanguageTable, 336x336 for CLIPort); 'none' leaves the "
                     "image out of observations")
+    ev.add_argument("--framing", choices=FRAMINGS, default=None,
+                    help="frames at another aspect than the camera's own: squash resizes its "
+                         "full view, crop keeps the centre (default: what the agent's slot "
+                         "model was trained on, else squash)")
     ev.add_argument("--no-video", action="store_true", help="do not write episode videos")
     ev.add_argument("--caption", action="store_true",
                     help="add the instruction as a caption band under the videos")
@@ -105,6 +110,9 @@ def build_parser() -> argparse.ArgumentParser:
     gen.add_argument("--out", type=Path, required=True, help="dataset folder")
     gen.add_argument("--image-size", type=_square_or_hw, default=(224, 224), metavar="N|HxW",
                      help="camera frame size (default 224 = 224x224)")
+    gen.add_argument("--framing", choices=FRAMINGS, default="squash",
+                     help="frames at another aspect than the camera's own: squash (default) "
+                          "resizes its full view, crop keeps the centre at its vertical FOV")
     gen.add_argument("--seed", type=_non_negative_int, default=0, help="base seed (default 0)")
     gen.add_argument("--workers", type=_positive_int, default=1, help="local worker processes")
     gen.add_argument("--ray", default=None, metavar="ADDRESS",
@@ -143,7 +151,8 @@ def _generate(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
     try:
         config = GenerateConfig(
             task=args.task, out=args.out, episodes=args.episodes, split=args.split,
-            seed=args.seed, image_size=args.image_size, workers=args.workers, ray=args.ray,
+            seed=args.seed, image_size=args.image_size, framing=args.framing,
+            workers=args.workers, ray=args.ray,
             shard_attempts=args.shard_attempts, max_steps=args.max_steps,
             progress=not args.no_progress,
         )
@@ -208,8 +217,8 @@ def _eval(args: argparse.Namespace, argv: Sequence[str], parser: argparse.Argume
     config = EvalConfig(
         tasks=tasks, out=args.out, agent=args.agent, episodes=episodes,
         seed=args.seed, workers=args.workers, max_steps=args.max_steps,
-        image_size=args.image_size, video=not args.no_video, caption=args.caption,
-        progress=not args.no_progress, agent_options=tuple(options), suite=args.suite,
+        image_size=args.image_size, framing=args.framing, video=not args.no_video,
+        caption=args.caption, progress=not args.no_progress, agent_options=tuple(options), suite=args.suite,
         argv=tuple(argv),
     )
     try:

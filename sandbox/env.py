@@ -14,7 +14,7 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
-from sandbox.render import Renderer
+from sandbox.render import FRAMINGS, Renderer, source_size
 from sandbox.task import Task
 
 INSTRUCTION_MAX_CHARS = 512
@@ -26,7 +26,8 @@ class TabletopEnv(gym.Env):
     def __init__(self, task: Task, render_mode: str | None = None,
                  image_size: tuple[int, int] | None = (180, 320),
                  render_size: tuple[int, int] | None = None,
-                 camera: str | None = None, max_episode_steps: int = 200) -> None:
+                 camera: str | None = None, max_episode_steps: int = 200,
+                 framing: str = "squash") -> None:
         """
         Args:
           task: what to build, reset and judge.
@@ -35,6 +36,9 @@ class TabletopEnv(gym.Env):
           render_size: (height, width) of ``render()`` frames; defaults to ``image_size``.
           camera: camera name for both; defaults to the task's observation camera.
           max_episode_steps: truncation limit.
+          framing: for frames of the task camera at another aspect than its own
+            (``task.camera_size``): ``"squash"`` resizes the camera's full view, ``"crop"``
+            keeps the vertical FOV and cuts the sides (``sandbox.render``).
         """
         if render_mode not in (None, *self.metadata["render_modes"]):
             raise ValueError(
@@ -42,17 +46,21 @@ class TabletopEnv(gym.Env):
             )
         if max_episode_steps <= 0:
             raise ValueError(f"max_episode_steps must be positive, got {max_episode_steps}")
+        if framing not in FRAMINGS:
+            raise ValueError(f"unknown framing {framing!r}; valid: {', '.join(FRAMINGS)}")
         self.task = task
+        self.framing = framing
+        self.camera = camera or task.camera
         self.render_mode = render_mode
         self.image_size = None if image_size is None else (int(image_size[0]), int(image_size[1]))
         self.render_size = tuple(render_size) if render_size else (self.image_size or (180, 320))
         sizes = [s for s in (self.image_size, self.render_size) if s is not None]
+        sizes += [s for s in map(self._source, sizes) if s is not None]
         buffer = (max(640, *(s[0] for s in sizes)), max(640, *(s[1] for s in sizes)))
         self.spec_mj = task.build(buffer)
         self.model = self.spec_mj.compile()
         self.data = mujoco.MjData(self.model)
         self.controller = task.bind(self.model)
-        self.camera = camera or task.camera
         self.max_episode_steps = int(max_episode_steps)
         self.metadata = {**self.metadata, "render_fps": int(task.control_hz)}
         self.action_space = self.controller.action_space
@@ -71,10 +79,17 @@ class TabletopEnv(gym.Env):
         self._extras: list[dict[str, Any]] = []
 
     # -- rendering -------------------------------------------------------------------------
-    def renderer(self, size: tuple[int, int]) -> Renderer:
-        if size not in self._renderers:
-            self._renderers[size] = Renderer(self.model, *size)
-        return self._renderers[size]
+    def _source(self, size: tuple[int, int], camera: str | None = None) -> tuple[int, int] | None:
+        """The render size behind a ``size`` frame of ``camera`` (None: render ``size``)."""
+        if (camera or self.camera) != self.task.camera:
+            return None
+        return source_size(size, getattr(self.task, "camera_size", None), self.framing)
+
+    def renderer(self, size: tuple[int, int], camera: str | None = None) -> Renderer:
+        key = (tuple(size), self._source(size, camera))
+        if key not in self._renderers:
+            self._renderers[key] = Renderer(self.model, *key[0], source=key[1])
+        return self._renderers[key]
 
     def render(self) -> np.ndarray | None:
         if self.render_mode != "rgb_array":
@@ -117,7 +132,7 @@ class TabletopEnv(gym.Env):
         """Per-object label image (0 = background, i+1 = ``names[i]``, ``ROBOT_LABEL`` = the
         robot's arm and tool) and the names."""
         objects = self.task.objects(self.model)
-        labels = self.renderer(size or self.render_size).object_masks(
+        labels = self.renderer(size or self.render_size, camera).object_masks(
             self.data, camera or self.camera, objects, self.task.robot_geoms(self.model)
         )
         return labels, list(objects)

@@ -40,8 +40,9 @@ import sandbox
 from sandbox.atomic import atomic_path, write_text_atomic
 from sandbox.episode import EpisodeSpec, run_episode
 from sandbox.registry import (NO_PREFERENCE, UnknownNameError, agent_names,
-                              agent_observation_size, agent_provenance, get_task,
-                              make_agent)
+                              agent_observation_framing, agent_observation_size,
+                              agent_provenance, get_task, make_agent)
+from sandbox.render import FRAMINGS
 from sandbox.video import CODEC, DEFAULT_FPS, PIX_FMT, write_video
 from sandbox.wilson import wilson_interval
 
@@ -75,6 +76,7 @@ class EvalConfig:
     workers: int = 1
     max_steps: int = 200
     image_size: tuple[int, int] | str | None = "default"  # TASK_DEFAULT: the task's own size
+    framing: str | None = None                       # None: the agent's, else "squash"
     video: bool = True
     caption: bool = False
     progress: bool = True
@@ -133,6 +135,8 @@ def check_config(config: EvalConfig) -> None:
         len(config.image_size) != 2 or min(config.image_size) <= 0
     ):
         raise EvalConfigError(f"image size must be two positive ints, got {config.image_size}")
+    if config.framing is not None and config.framing not in FRAMINGS:
+        raise EvalConfigError(f"unknown framing {config.framing!r}; valid: {', '.join(FRAMINGS)}")
     specs = [get_task(name) for name in config.tasks]
     if config.agent not in agent_names():
         raise UnknownNameError(
@@ -191,13 +195,19 @@ class EpisodeRunner:
                 size = wanted
         return size
 
+    def framing(self, task: str) -> str:
+        """The configured framing, else the one the agent's slot model was trained on."""
+        if self.config.framing is not None:
+            return self.config.framing
+        return agent_observation_framing(self.config.agent, task) or "squash"
+
     def env(self, task: str):
         if task not in self._envs:
             size = self.image_size(task)
             sizes = {} if size == TASK_DEFAULT else {"image_size": size, "render_size": size}
             self._envs[task] = get_task(task).make_env(
                 render_mode="rgb_array" if self.config.video else None,
-                max_episode_steps=self.config.max_steps, **sizes,
+                max_episode_steps=self.config.max_steps, framing=self.framing(task), **sizes,
             )
         return self._envs[task]
 
@@ -232,7 +242,8 @@ class EpisodeRunner:
             entry["video"] = name
         size = env.unwrapped.image_size
         return {"entry": entry, "wall_s": result.wall_s, "agent_s": agent_s,
-                "image_size": None if size is None else list(size)}
+                "image_size": None if size is None else list(size),
+                "framing": env.unwrapped.framing}
 
     def close(self) -> None:
         for env in self._envs.values():
@@ -408,6 +419,7 @@ def run_metadata(config: EvalConfig, date: str, eval_s: float, done: list[dict[s
         "max_steps": config.max_steps,
         "image_size": (config.image_size if config.image_size in (None, TASK_DEFAULT)
                        else list(config.image_size)),
+        "framing": config.framing,
         "video": ({"fps": "task's frame rate (LanguageTable 10, CLIPort 20)", "codec": CODEC,
                    "pix_fmt": PIX_FMT, "caption": config.caption} if config.video else None),
         "workers": min(config.workers, len(config.tasks) * config.episodes),
@@ -419,6 +431,7 @@ def run_metadata(config: EvalConfig, date: str, eval_s: float, done: list[dict[s
         "platform": platform.platform(),
         # what the observations really were, after any agent's own choice
         "observation_sizes": {d["entry"]["task"]: d.get("image_size") for d in done},
+        "framings": {d["entry"]["task"]: d.get("framing") for d in done},
         # which weights the agent ran with (None for agents without checkpoints)
         "agent_checkpoints": {t: agent_provenance(config.agent, t) for t in runnable},
     }

@@ -32,7 +32,9 @@ AgentFactory = Callable[..., Agent]
 """``factory(env, seed, **options) -> Agent``; the env is already built (its action space is
 known); ``options`` are the user's ``--agent-option KEY=VALUE`` strings. A factory may have an
 ``observation_size(task_name)`` attribute giving the camera size it needs (None: no image),
-which the evaluator uses unless the user sets an image size."""
+which the evaluator uses unless the user sets an image size, and an
+``observation_framing(task_name)`` attribute saying how such frames are framed
+(``sandbox.render.FRAMINGS``), which it uses unless the user sets ``--framing``."""
 
 
 @dataclass(frozen=True)
@@ -126,6 +128,13 @@ def agent_observation_size(name: str, task_name: str) -> Any:
 
 
 NO_PREFERENCE = _NO_PREFERENCE
+
+
+def agent_observation_framing(name: str, task_name: str) -> str | None:
+    """How agent ``name`` wants frames of another aspect than the camera's framed on
+    ``task_name`` (``sandbox.render.FRAMINGS``), or None when it does not say."""
+    ask = _factory_hook(name, "observation_framing")
+    return None if ask is None else ask(task_name)
 
 
 def agent_provenance(name: str, task_name: str) -> dict[str, Any] | None:

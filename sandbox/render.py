@@ -4,6 +4,12 @@
 ``mujoco.Renderer`` per (height, width). Observation frames are rendered with shadows and
 reflections off (and the scene compiled with ``offsamples=0``): on llvmpipe that is ~20x faster
 than MuJoCo's defaults. Keep one Renderer stack per process.
+
+A frame whose aspect differs from the camera's own (e.g. 224x224 from LanguageTable's 320x180
+camera) can be framed two ways: ``crop`` renders at the requested aspect with the camera's
+vertical FOV, which keeps the centre and cuts the sides; ``squash`` renders the camera's full
+view at its own aspect and resizes it to the requested size, as datasets resize the original's
+frames. ``FRAMINGS`` names them; the env chooses (``source`` size here).
 """
 
 from __future__ import annotations
@@ -13,8 +19,13 @@ import os
 import sandbox  # noqa: F401  (chooses MUJOCO_GL before mujoco loads)
 from sandbox import gl_backend
 
+import cv2
 import mujoco
 import numpy as np
+
+FRAMINGS = ("squash", "crop")
+# Datasets and checkpoints from before framing was recorded were rendered with ``crop``.
+LEGACY_FRAMING = "crop"
 
 # Mask label of the robot (arm and tool) in object label images; objects take 1..n.
 ROBOT_LABEL = 255
@@ -24,20 +35,30 @@ _OBS_FLAGS_OFF = (mujoco.mjtRndFlag.mjRND_SHADOW, mujoco.mjtRndFlag.mjRND_REFLEC
 
 
 class Renderer:
-    """RGB and segmentation images of named cameras at one output size."""
+    """RGB and segmentation images of named cameras at one output size.
 
-    def __init__(self, model: mujoco.MjModel, height: int, width: int) -> None:
+    With ``source`` (height, width) the camera renders at that size and every image is resized
+    to the output size (area averaging for colour, nearest neighbour for ids and labels).
+    """
+
+    def __init__(self, model: mujoco.MjModel, height: int, width: int,
+                 source: tuple[int, int] | None = None) -> None:
         if height <= 0 or width <= 0:
             raise ValueError(f"image size must be positive, got {height}x{width}")
-        if height > model.vis.global_.offheight or width > model.vis.global_.offwidth:
-            raise ValueError(
-                f"image {height}x{width} exceeds the model's offscreen buffer "
-                f"{model.vis.global_.offheight}x{model.vis.global_.offwidth}"
-            )
         self.model = model
         self.height, self.width = height, width
+        self.source = None if source is None or tuple(source) == (height, width) else (
+            int(source[0]), int(source[1]))
+        rh, rw = self.source or (height, width)
+        if rh <= 0 or rw <= 0:
+            raise ValueError(f"source size must be positive, got {rh}x{rw}")
+        if rh > model.vis.global_.offheight or rw > model.vis.global_.offwidth:
+            raise ValueError(
+                f"image {rh}x{rw} exceeds the model's offscreen buffer "
+                f"{model.vis.global_.offheight}x{model.vis.global_.offwidth}"
+            )
         try:
-            self._renderer = mujoco.Renderer(model, height=height, width=width)
+            self._renderer = mujoco.Renderer(model, height=rh, width=rw)
         except mujoco.FatalError as err:
             hint = (" mujoco was imported before sandbox, so it could not use the headless "
                     "backend: import sandbox first or set MUJOCO_GL=egl."
@@ -62,7 +83,10 @@ class Renderer:
     def rgb(self, data: mujoco.MjData, camera: str | int) -> np.ndarray:
         """(H, W, 3) uint8, row 0 at the top of the image."""
         self._update(data, camera)
-        return self._renderer.render()
+        rgb = self._renderer.render()
+        if self.source is None:
+            return rgb
+        return cv2.resize(rgb, (self.width, self.height), interpolation=cv2.INTER_AREA)
 
     def geom_ids(self, data: mujoco.MjData, camera: str | int) -> np.ndarray:
         """(H, W) int32 geom id under each pixel, -1 where no geom is seen."""
@@ -74,7 +98,9 @@ class Renderer:
             self._renderer.disable_segmentation_rendering()
         ids = seg[..., 0].astype(np.int32)
         ids[seg[..., 1] != int(mujoco.mjtObj.mjOBJ_GEOM)] = -1
-        return ids
+        if self.source is None:
+            return ids
+        return cv2.resize(ids, (self.width, self.height), interpolation=cv2.INTER_NEAREST)
 
     def object_masks(self, data: mujoco.MjData, camera: str | int,
                      objects: dict[str, np.ndarray],
@@ -96,3 +122,18 @@ class Renderer:
 
     def close(self) -> None:
         self._renderer.close()
+
+
+def source_size(size: tuple[int, int], native: tuple[int, int] | None,
+                framing: str) -> tuple[int, int] | None:
+    """The size to render at for a ``size`` frame of a camera whose own frame is ``native``
+    (None: it has none, so the requested aspect is used): None to render ``size`` directly."""
+    if framing not in FRAMINGS:
+        raise ValueError(f"unknown framing {framing!r}; valid: {', '.join(FRAMINGS)}")
+    if framing == "crop" or native is None:
+        return None
+    h, w = size
+    aspect = native[1] / native[0]
+    if abs(w / h - aspect) < 1e-3:
+        return None
+    return (h, round(h * aspect)) if w / h < aspect else (round(w / aspect), w)

@@ -34,6 +34,7 @@ class Task(ABC):
     name: str = "task"
     control_hz: float = 10.0
     camera: str = ""  # the observation camera
+    camera_size: tuple[int, int] | None = None  # its own (height, width), if it has one
 
     @abstractmethod
     def build(self, max_render_size: tuple[int, int]) -> mujoco.MjSpec:

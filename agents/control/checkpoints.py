@@ -18,9 +18,12 @@ from __future__ import annotations
 import json
 import os
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from agents.checkpoint import MANIFEST, CheckpointError
+
+if TYPE_CHECKING:
+    from sandbox.dataset.reader import SandboxDataset
 
 SHIPPED = Path(__file__).resolve().parents[2] / "assets" / "checkpoints"
 INDEX = "agents.json"
@@ -87,3 +90,29 @@ def image_size(folder: Path) -> tuple[int, int] | None:
     """The frame size of the data a slot checkpoint was trained on (from its manifest)."""
     size = read_manifest(folder).get("image_size")
     return None if size is None else (int(size[0]), int(size[1]))
+
+
+def framing(folder: Path) -> str:
+    """How the frames a slot checkpoint was trained on were framed (``sandbox.render``): from
+    its manifest, else (a run folder) from its training data; ``crop`` for either from before
+    framing was recorded."""
+    from agents.ship import data_source
+    from sandbox.render import LEGACY_FRAMING
+
+    folder = Path(folder)
+    manifest = read_manifest(folder)
+    if manifest:
+        return manifest.get("framing") or LEGACY_FRAMING
+    config = folder / "config.json"
+    meta = json.loads(config.read_text()) if config.is_file() else {}
+    return data_source(meta).get("framing") or LEGACY_FRAMING
+
+
+def check_framing(slot_checkpoint: str | Path, data: SandboxDataset) -> None:
+    """Refuse to encode frames framed otherwise than the slot model's training frames (e.g. the
+    full view squashed for a model that saw centre crops): its slots would be off, silently."""
+    trained = framing(Path(slot_checkpoint))
+    if trained != data.framing:
+        raise ValueError(f"{data.root} was framed {data.framing!r}, the slot model "
+                         f"{slot_checkpoint} was trained on {trained!r} frames; generate the "
+                         f"data with --framing {trained}")

@@ -10,7 +10,8 @@
 Each is ``factory(env, seed, **options)``; options (from ``sandbox eval --agent-option``)
 override ``ControlConfig`` fields, e.g. ``sampling_steps=10`` or ``execute=4``. Each factory
 also has ``observation_size(task_name)``: the camera size its slot model was trained on, or
-None when it needs no image, which the evaluator uses unless ``--image-size`` is given.
+None when it needs no image, which the evaluator uses unless ``--image-size`` is given, and
+``observation_framing(task_name)``: how those frames were framed (unless ``--framing``).
 """
 
 from __future__ import annotations
@@ -21,7 +22,8 @@ from pathlib import Path
 from typing import Any
 
 from agents.checkpoint import CheckpointError, weights_digest
-from agents.control.checkpoints import image_size, read_manifest, resolve, task_family
+from agents.control.checkpoints import (framing, image_size, read_manifest, resolve,
+                                        task_family)
 from agents.control.observers import (CLIPortStateObserver, ImageObserver, ReadoutObserver,
                                       StateObserver)
 from agents.control.slotdit_agent import ControlConfig, SlotDiTAgent
@@ -147,6 +149,13 @@ def _size_for(name: str, task_name: str):
     return image_size(folders["slots"])
 
 
+def _framing_for(name: str, task_name: str) -> str | None:
+    """The framing of the frames the agent's slot model was trained on; None without one."""
+    if _size_for(name, task_name) is None:
+        return None
+    return framing(resolve(name, task_family(task_name))["slots"])
+
+
 @lru_cache(maxsize=16)
 def _scene_objects(task_name: str) -> tuple[str, ...]:
     """The objects a task's episodes may put on the table (empty if the task does not say)."""
@@ -186,6 +195,7 @@ def _factory(name: str, ground_truth: bool):
 
     factory.__name__ = f"make_{name.replace('-', '_')}_agent"
     factory.observation_size = lambda task_name: _size_for(name, task_name)
+    factory.observation_framing = lambda task_name: _framing_for(name, task_name)
     factory.provenance = lambda task_name: _provenance(name, task_name)
     return factory
 

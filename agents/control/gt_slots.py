@@ -31,7 +31,7 @@ class GTSlotsAgent:
         self.env = env.unwrapped
         base = self.env
         self.shadow = TabletopEnv(base.task.replica(), image_size=image_size,
-                                  max_episode_steps=10 ** 6)
+                                  max_episode_steps=10 ** 6, framing=base.framing)
         self.oracle = make_oracle(self.shadow, seed)
         self.observer, self.idm, self.cfg = observer, idm.eval(), cfg
         self.action_space = env.action_space

@@ -151,8 +151,12 @@ def encode_slots(model, root: str | Path, checkpoint: str = "", seed: int = 0,
     from agents.slots.clips import EpisodeClips
 
     model.eval()
-    clips = EpisodeClips.load(root, model.cfg, max_episodes, progress)
     data = SandboxDataset(root)
+    if checkpoint:
+        from agents.control.checkpoints import check_framing
+
+        check_framing(checkpoint, data)
+    clips = EpisodeClips.load(root, model.cfg, max_episodes, progress)
     slots, actions, effector = [], [], []
     for e, frames in enumerate(tqdm(clips.frames, desc="encoding slots", unit="ep",
                                     disable=not progress)):

@@ -106,6 +106,11 @@ LT_CROP = (0.12, 0.92, 0.0, 1.0)
 PRESETS: dict[str, SlotConfig] = {
     "cpu": SlotConfig(preset="cpu", crop=LT_CROP, mask_supervision=True, slot_init="per-slot",
                       fixed_order_steps=1000, decoder_pos="relative", centre_loss_weight=10.0),
+    # For 224x224 frames of the camera's full 320x180 view (``--framing squash``): objects are
+    # 1.78x narrower than in ``crop`` frames, so 112 columns (not 80) keep a block ~6 px wide.
+    "cpu-wide": SlotConfig(preset="cpu-wide", crop=LT_CROP, image_size=(64, 112),
+                           mask_supervision=True, slot_init="per-slot", fixed_order_steps=1000,
+                           decoder_pos="relative", centre_loss_weight=10.0),
     "cpu-unsupervised": SlotConfig(preset="cpu-unsupervised", crop=LT_CROP,
                                    mask_supervision=False),
     "paper": SlotConfig(

@@ -29,6 +29,7 @@ from sandbox.dataset.rollout import rollout
 from sandbox.dataset.writer import ShardWriter, clean_staging, finalize
 from sandbox.evaluate import episode_seed, terminate_raises, worker_environ
 from sandbox.registry import get_task, make_agent, tasks
+from sandbox.render import FRAMINGS, LEGACY_FRAMING
 
 
 @dataclass(frozen=True)
@@ -39,6 +40,7 @@ class GenerateConfig:
     split: str = "train"
     seed: int = 0
     image_size: tuple[int, int] = (224, 224)
+    framing: str = "squash"  # sandbox.render: the camera's full view resized, or "crop"
     workers: int = 1
     shard_attempts: int = 25
     max_steps: int = 200
@@ -52,6 +54,8 @@ class GenerateConfig:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
         if len(self.image_size) != 2 or min(self.image_size) <= 0:
             raise ValueError(f"image size must be two positive ints, got {self.image_size}")
+        if self.framing not in FRAMINGS:
+            raise ValueError(f"unknown framing {self.framing!r}; valid: {', '.join(FRAMINGS)}")
 
 
 def resolve_task(task: str, split: str) -> str:
@@ -92,7 +96,7 @@ def _env_for(cfg: GenerateConfig, task: str):
     if task not in _ENVS:
         _ENVS[task] = get_task(task).make_env(
             render_mode="rgb_array", image_size=None, render_size=cfg.image_size,
-            max_episode_steps=cfg.max_steps,
+            max_episode_steps=cfg.max_steps, framing=cfg.framing,
         )
     return _ENVS[task]
 
@@ -171,6 +175,7 @@ def generate(cfg: GenerateConfig) -> dict[str, Any]:
     settings = json.loads(json.dumps(settings))  # tuples -> lists, as read back from disk
     if config_path.exists():
         previous = json.loads(config_path.read_text())
+        previous.setdefault("framing", LEGACY_FRAMING)
         if previous != settings:
             raise ValueError(f"{root} holds a dataset generated with other settings: {previous}; "
                              f"use another --out or the same settings ({settings})")
@@ -216,6 +221,7 @@ def generate(cfg: GenerateConfig) -> dict[str, Any]:
                     max_episodes=cfg.episodes, extra_info={
                         "sandbox": {"task": task, "split": cfg.split, "agent": cfg.agent,
                                     "base_seed": cfg.seed, "image_size": list(cfg.image_size),
+                                    "framing": cfg.framing,
                                     "attempts": sum(done[s]["attempts"] for s in order),
                                     "failed_attempts": failed}})
     info = json.loads((root / "meta" / "info.json").read_text())

@@ -41,7 +41,7 @@ def info_text(path: str | Path, top: int = 10) -> str:
         f"  episodes {data.num_episodes}, frames {data.num_frames}, fps {data.fps:g}, "
         f"length mean {np.mean(lengths):.1f} (min {min(lengths)}, max {max(lengths)})",
         f"  camera {data.camera_key}: {video['shape'][0]}x{video['shape'][1]}, "
-        f"{video.get('info', {}).get('video.codec', '?')}",
+        f"{video.get('info', {}).get('video.codec', '?')}, framing {data.framing}",
         f"  tasks (distinct instructions) {len(data.tasks)}",
         f"  sizes: data {_folder_mb(root / 'data'):.1f} MB, videos {_folder_mb(root / 'videos'):.1f}"
         f" MB, extras {_folder_mb(root / 'extras'):.1f} MB, meta {_folder_mb(root / 'meta'):.2f} "

@@ -180,6 +180,14 @@ class SandboxDataset:
         return len(self._episodes_meta)
 
     @property
+    def framing(self) -> str:
+        """How frames at another aspect than the camera's own were framed
+        (``sandbox.render.FRAMINGS``); ``crop`` for datasets from before it was recorded."""
+        from sandbox.render import LEGACY_FRAMING
+
+        return self.info.get("sandbox", {}).get("sandbox", {}).get("framing") or LEGACY_FRAMING
+
+    @property
     def num_frames(self) -> int:
         return int(self.info.get("total_frames", sum(r["length"] for r in self._episodes_meta)))
 

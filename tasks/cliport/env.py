@@ -11,8 +11,11 @@ IMAGE_SIZE = (336, 336)  # the paper's CLIPort frames
 def make_env(variant: str = "seen", split: str = "test", render_mode: str | None = None,
              image_size: tuple[int, int] | None = IMAGE_SIZE,
              render_size: tuple[int, int] | None = None, camera: str | None = None,
-             max_episode_steps: int = MAX_BLOCKS + 1, place_yaw: bool = False) -> TabletopEnv:
+             max_episode_steps: int = MAX_BLOCKS + 1, place_yaw: bool = False,
+             framing: str = "squash") -> TabletopEnv:
     """Each episode also stops after its own n_blocks + 1 steps (the original's limit).
+    ``framing`` is accepted for a uniform interface; the square CLIPort camera has no other
+    aspect of its own, so it changes nothing.
 
     ``place_yaw=True`` makes the action 7-D: pick xyz, place xyz, place yaw (radians).
     """
@@ -20,5 +23,5 @@ def make_env(variant: str = "seen", split: str = "test", render_mode: str | None
         PutBlockInBowlTask(variant=variant, split=split, place_yaw=place_yaw),
         render_mode=render_mode,
         image_size=image_size, render_size=render_size, camera=camera,
-        max_episode_steps=max_episode_steps,
+        max_episode_steps=max_episode_steps, framing=framing,
     )

@@ -11,9 +11,9 @@ MAX_EPISODE_STEPS = 200  # the original's evaluation cap (it ran up to 201 steps
 def make_env(blocks: str = "block4", task: str = "b2b", split: str = "train",
              render_mode: str | None = None, image_size: tuple[int, int] | None = (180, 320),
              render_size: tuple[int, int] | None = None, camera: str | None = None,
-             max_episode_steps: int = MAX_EPISODE_STEPS) -> TabletopEnv:
+             max_episode_steps: int = MAX_EPISODE_STEPS, framing: str = "squash") -> TabletopEnv:
     return TabletopEnv(
         LanguageTableTask(blocks=blocks, task=task, split=split),
         render_mode=render_mode, image_size=image_size, render_size=render_size,
-        camera=camera, max_episode_steps=max_episode_steps,
+        camera=camera, max_episode_steps=max_episode_steps, framing=framing,
     )

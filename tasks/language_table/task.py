@@ -50,6 +50,7 @@ def _yaw_quat(yaw: float) -> np.ndarray:
 class LanguageTableTask(Task):
     control_hz = 10.0
     camera = LANGUAGE_TABLE_CAMERA.name
+    camera_size = (180, 320)  # the original's IMAGE_HEIGHT x IMAGE_WIDTH
 
     def __init__(self, blocks: str = "block4", task: str = "b2b", split: str = "train") -> None:
         if blocks not in BLOCK_SETS:

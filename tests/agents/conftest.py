@@ -9,10 +9,11 @@ from sandbox.dataset.generator import GenerateConfig, generate
 
 @pytest.fixture(scope="session")
 def lt_dataset(tmp_path_factory):
-    """Six successful Block-4 block-to-block oracle episodes at 96x96, with masks."""
+    """Six successful Block-4 block-to-block oracle episodes at 96x96, with masks; framed
+    ``crop`` (not the default), so the agent tests see the framing travel to their envs."""
     root = tmp_path_factory.mktemp("data") / "lt"
     generate(GenerateConfig(task="lt-block4-b2b", out=root, episodes=6, image_size=(96, 96),
-                            shard_attempts=3, progress=False))
+                            framing="crop", shard_attempts=3, progress=False))
     return root
 
 

@@ -86,6 +86,8 @@ def test_each_agent_runs_an_episode_through_the_cli(agent, checkpoints, tmp_path
     image_agent = agent in ("slotdit", "gt-slots")
     from_camera = image_agent or agent.endswith("-readout")
     assert meta["observation_sizes"] == {TASK: [96, 96] if from_camera else None}
+    # ... framed as those frames were (the data's crop; the default squash without a camera)
+    assert meta["framings"] == {TASK: "crop" if from_camera else "squash"}
     used = meta["agent_checkpoints"][TASK]          # the run records the weights it used
     assert set(used) == set(json.loads((checkpoints / INDEX).read_text())["language_table"][agent])
     assert used["idm"]["trained_steps"] == 4 and len(used["idm"]["weights_sha256"]) == 16

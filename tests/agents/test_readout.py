@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from agents.control.checkpoints import SHIPPED
+from agents.control.checkpoints import SHIPPED, framing, resolve
 from agents.control.observers import ImageObserver, ReadoutObserver, StateObserver
 from agents.slotdit.latents import STATE_SCALE, encode_slots, state_slots
 from agents.slots.readout import ReadoutConfig, StateReadout, load_readout, to_state_slots
@@ -17,17 +17,20 @@ from agents.slots.train import load_model
 from sandbox.dataset.generator import GenerateConfig, generate
 from sandbox.registry import get_task
 
-SLOTS = SHIPPED / "slots_lt_block4_cpu"
-READOUT = SHIPPED / "readout_lt_block4_cpu"
+# the slot model and readout the shipped slotdit-readout agent uses
+_AGENT = resolve("slotdit-readout", "language_table", SHIPPED)
+SLOTS, READOUT = _AGENT["slots"], _AGENT["readout"]
 
 
 @pytest.fixture(scope="module")
 def fresh(tmp_path_factory):
-    """Image-slot and state latents of 16 new test-split episodes at the slot model's 224x224."""
+    """Image-slot and state latents of 16 new test-split episodes at the slot model's 224x224,
+    framed as its training frames were."""
     work = tmp_path_factory.mktemp("readout")
     root = work / "data"
     generate(GenerateConfig(task="lt-block4-b2b", out=root, episodes=16, split="test",
-                            image_size=(224, 224), shard_attempts=4, progress=False))
+                            image_size=(224, 224), framing=framing(SLOTS), shard_attempts=4,
+                            progress=False))
     model = load_model(SLOTS)
     img = encode_slots(model, root, str(SLOTS), progress=False)
     st = state_slots(root, names=list(load_readout(READOUT)[0].cfg.names), progress=False)
@@ -81,7 +84,7 @@ def test_readout_state_slots_have_the_privileged_layout():
     """On one real camera frame: the readout observer's state slots carry the same names in the
     same rows as the privileged observer's, with positions within 2 cm."""
     spec = get_task("lt-block4-b2b")
-    env = spec.make_env(image_size=(224, 224))
+    env = spec.make_env(image_size=(224, 224), framing=framing(SLOTS))
     readout, _ = load_readout(READOUT)
     names = list(readout.cfg.names)
     try:
@@ -121,3 +124,17 @@ def test_bad_readout_inputs_name_the_problem(fresh, tmp_path):
 
 def names_without_effector(readout) -> list[str]:
     return list(readout.cfg.names[:-1])
+
+
+def test_frames_framed_otherwise_than_the_slot_models_are_refused(tmp_path):
+    """Encoding a dataset framed otherwise than the slot model's training frames would give
+    quietly wrong slots: it stops, naming both framings and the fix."""
+    trained = framing(SLOTS)
+    other = "squash" if trained == "crop" else "crop"
+    root = tmp_path / "other"
+    generate(GenerateConfig(task="lt-block4-b2b", out=root, episodes=1, split="test",
+                            image_size=(224, 224), framing=other, shard_attempts=2,
+                            progress=False))
+    with pytest.raises(ValueError, match=f"framed '{other}'.*trained on '{trained}'.*"
+                                         f"--framing {trained}"):
+        encode_slots(load_model(SLOTS), root, str(SLOTS), progress=False)

@@ -7,6 +7,7 @@ import sys
 import gymnasium as gym
 import mujoco
 import numpy as np
+import cv2
 import pytest
 
 import tasks  # noqa: F401  (registers LanguageTable-v0)
@@ -248,3 +249,43 @@ def test_gymnasium_env_checker_passes():
         warnings.simplefilter("always")
         check_env(e.unwrapped, skip_render_check=False)
     assert not [w for w in caught if "infinity" in str(w.message)]
+
+
+def test_squash_framing_shows_the_whole_board_and_crop_cuts_its_sides():
+    """224x224 frames: ``squash`` is the camera's full 320x180 view resized (a block at the
+    board's side is seen where the original sees it), ``crop`` keeps the vertical FOV and
+    loses the sides; the camera's own size is the same either way."""
+    native = make_env(image_size=(180, 320))
+    frames = {f: make_env(image_size=(224, 224), render_size=(224, 224), framing=f)
+              for f in ("squash", "crop")}
+    try:
+        for env in (native, *frames.values()):
+            env.reset(seed=5)
+            block = env.task.scene_blocks[0]
+            qadr = env.model.joint(f"block_{block}").qposadr[0]
+            env.data.qpos[qadr:qadr + 2] = (0.375, 0.27)   # near the board's right edge
+            mujoco.mj_forward(env.model, env.data)
+        full, names = native.segmentation()
+        label = names.index(block) + 1
+        u, v = _project(native.model, native.data, "language_table", (0.375, 0.27, 0.02), 320, 180)
+        ys, xs = np.nonzero(full == label)
+        assert abs(xs.mean() - u) < 6 and abs(ys.mean() - v) < 6
+        squash, _ = frames["squash"].segmentation()
+        ys2, xs2 = np.nonzero(squash == label)
+        assert abs(xs2.mean() - u * 224 / 320) < 4 and abs(ys2.mean() - v * 224 / 180) < 4
+        crop, _ = frames["crop"].segmentation()
+        assert not (crop == label).any()     # off the square frame's right side
+        # the colour frame is the native view resized: same picture, same place
+        rgb = frames["squash"].renderer((224, 224)).rgb(frames["squash"].data, "language_table")
+        ref = cv2.resize(native.renderer((224, 398)).rgb(native.data, native.camera),
+                         (224, 224), interpolation=cv2.INTER_AREA)
+        assert np.abs(rgb.astype(int) - ref).mean() < 1.0
+        assert native.renderer((180, 320)).source is None   # the camera's own size: no resize
+    finally:
+        for env in (native, *frames.values()):
+            env.close()
+
+
+def test_unknown_framing_names_the_valid_ones():
+    with pytest.raises(ValueError, match="valid: squash, crop"):
+        make_env(framing="stretch")

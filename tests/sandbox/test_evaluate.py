@@ -160,6 +160,7 @@ def test_cli_eval_writes_results_videos_table_and_plot(one_worker_run):
     assert meta["agent"] == "random" and meta["tasks"] == [TASK] and meta["base_seed"] == 0
     assert meta["gl_backend"] == sandbox.GL_BACKEND and meta["image_size"] == "default"
     assert meta["observation_sizes"] == {TASK: [180, 320]}  # LanguageTable's own camera size
+    assert meta["framing"] is None and meta["framings"] == {TASK: "squash"}
     assert meta["agent_checkpoints"] == {TASK: None}          # the random agent has no weights
     assert meta["versions"]["mujoco"] and meta["versions"]["mink"] and meta["date"]
     assert meta["command"].startswith("sandbox eval --task lt-block4-b2b")

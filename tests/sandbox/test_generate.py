@@ -158,3 +158,24 @@ def test_ray_workers_give_the_same_dataset(clean_run, tmp_path):
     finally:
         ray.shutdown()
     assert _episodes(tmp_path / "ray")[1] == _episodes(clean_run)[1]
+
+
+def test_framing_is_recorded_and_a_legacy_dataset_resumes_only_as_crop(tmp_path):
+    """``generate.json`` and ``info.json`` say how frames were framed; a dataset written before
+    framing was recorded was framed ``crop``, so it continues with ``crop`` and refuses
+    ``squash``."""
+    root = tmp_path / "legacy"
+    cfg = dict(task=TASK, out=root, split="val", image_size=(64, 64), shard_attempts=1,
+               progress=False)
+    generate(GenerateConfig(episodes=1, framing="crop", **cfg))
+    info = json.loads((root / "meta" / "info.json").read_text())
+    assert info["sandbox"]["sandbox"]["framing"] == "crop"
+    settings = json.loads((root / "generate.json").read_text())
+    assert settings.pop("framing") == "crop"
+    (root / "generate.json").write_text(json.dumps(settings))  # as written before
+    generate(GenerateConfig(episodes=2, framing="crop", **cfg))
+    assert SandboxDataset(root).num_episodes == 2 and SandboxDataset(root).framing == "crop"
+    with pytest.raises(ValueError, match="other settings"):
+        generate(GenerateConfig(episodes=3, framing="squash", **cfg))
+    with pytest.raises(ValueError, match="valid: squash, crop"):
+        GenerateConfig(episodes=1, framing="wide", **cfg)
