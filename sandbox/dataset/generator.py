@@ -89,16 +89,19 @@ def done_shards(root: Path) -> dict[int, dict[str, Any]]:
 
 
 # -- one shard, in whichever process runs it --------------------------------------------------
-_ENVS: dict[str, Any] = {}
+# One env per (task, frame size, framing, step cap) in each process: a second dataset in the
+# same process with other settings must not reuse the first one's renderer.
+_ENVS: dict[tuple, Any] = {}
 
 
 def _env_for(cfg: GenerateConfig, task: str):
-    if task not in _ENVS:
-        _ENVS[task] = get_task(task).make_env(
+    key = (task, tuple(cfg.image_size), cfg.framing, cfg.max_steps)
+    if key not in _ENVS:
+        _ENVS[key] = get_task(task).make_env(
             render_mode="rgb_array", image_size=None, render_size=cfg.image_size,
             max_episode_steps=cfg.max_steps, framing=cfg.framing,
         )
-    return _ENVS[task]
+    return _ENVS[key]
 
 
 def run_shard(cfg: GenerateConfig, task: str, shard: int) -> dict[str, Any]:

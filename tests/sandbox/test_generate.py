@@ -179,3 +179,18 @@ def test_framing_is_recorded_and_a_legacy_dataset_resumes_only_as_crop(tmp_path)
         generate(GenerateConfig(episodes=3, framing="squash", **cfg))
     with pytest.raises(ValueError, match="valid: squash, crop"):
         GenerateConfig(episodes=1, framing="wide", **cfg)
+
+
+def test_datasets_made_one_after_another_in_one_process_keep_their_own_settings(tmp_path):
+    """The in-process env cache is keyed by frame size and framing: a second dataset with other
+    settings is rendered with them, not with the first one's renderer."""
+    frames = {}
+    for size, framing in (((64, 64), "crop"), ((96, 96), "crop"), ((96, 96), "squash")):
+        root = tmp_path / f"{size[0]}-{framing}"
+        generate(GenerateConfig(task=TASK, out=root, episodes=1, split="val", image_size=size,
+                                framing=framing, shard_attempts=1, progress=False))
+        frames[size, framing] = SandboxDataset(root).frames(0, [0])[0]
+    assert frames[(64, 64), "crop"].shape[:2] == (64, 64)
+    assert frames[(96, 96), "crop"].shape[:2] == (96, 96)
+    diff = np.abs(frames[(96, 96), "crop"].astype(int) - frames[(96, 96), "squash"]).mean()
+    assert diff > 5, diff   # the same scene, framed otherwise
