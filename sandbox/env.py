@@ -14,7 +14,7 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
-from sandbox.render import FRAMINGS, Renderer, source_size
+from sandbox.render import Renderer, check_framing_name, source_size
 from sandbox.task import Task
 
 INSTRUCTION_MAX_CHARS = 512
@@ -46,10 +46,8 @@ class TabletopEnv(gym.Env):
             )
         if max_episode_steps <= 0:
             raise ValueError(f"max_episode_steps must be positive, got {max_episode_steps}")
-        if framing not in FRAMINGS:
-            raise ValueError(f"unknown framing {framing!r}; valid: {', '.join(FRAMINGS)}")
         self.task = task
-        self.framing = framing
+        self.framing = check_framing_name(framing)
         self.camera = camera or task.camera
         self.render_mode = render_mode
         self.image_size = None if image_size is None else (int(image_size[0]), int(image_size[1]))

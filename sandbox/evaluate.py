@@ -42,7 +42,7 @@ from sandbox.episode import EpisodeSpec, run_episode
 from sandbox.registry import (NO_PREFERENCE, UnknownNameError, agent_names,
                               agent_observation_framing, agent_observation_size,
                               agent_provenance, get_task, make_agent)
-from sandbox.render import FRAMINGS
+from sandbox.render import check_framing_name
 from sandbox.video import CODEC, DEFAULT_FPS, PIX_FMT, write_video
 from sandbox.wilson import wilson_interval
 
@@ -135,8 +135,11 @@ def check_config(config: EvalConfig) -> None:
         len(config.image_size) != 2 or min(config.image_size) <= 0
     ):
         raise EvalConfigError(f"image size must be two positive ints, got {config.image_size}")
-    if config.framing is not None and config.framing not in FRAMINGS:
-        raise EvalConfigError(f"unknown framing {config.framing!r}; valid: {', '.join(FRAMINGS)}")
+    if config.framing is not None:
+        try:
+            check_framing_name(config.framing)
+        except ValueError as e:
+            raise EvalConfigError(str(e)) from e
     specs = [get_task(name) for name in config.tasks]
     if config.agent not in agent_names():
         raise UnknownNameError(

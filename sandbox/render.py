@@ -124,12 +124,18 @@ class Renderer:
         self._renderer.close()
 
 
+def check_framing_name(framing: str) -> str:
+    """``framing`` if it is one of ``FRAMINGS``; else a ValueError naming the valid ones."""
+    if framing not in FRAMINGS:
+        raise ValueError(f"unknown framing {framing!r}; valid: {', '.join(FRAMINGS)}")
+    return framing
+
+
 def source_size(size: tuple[int, int], native: tuple[int, int] | None,
                 framing: str) -> tuple[int, int] | None:
     """The size to render at for a ``size`` frame of a camera whose own frame is ``native``
     (None: it has none, so the requested aspect is used): None to render ``size`` directly."""
-    if framing not in FRAMINGS:
-        raise ValueError(f"unknown framing {framing!r}; valid: {', '.join(FRAMINGS)}")
+    check_framing_name(framing)
     if framing == "crop" or native is None:
         return None
     h, w = size

@@ -29,7 +29,7 @@ from sandbox.dataset.rollout import rollout
 from sandbox.dataset.writer import ShardWriter, clean_staging, finalize
 from sandbox.evaluate import episode_seed, terminate_raises, worker_environ
 from sandbox.registry import get_task, make_agent, tasks
-from sandbox.render import FRAMINGS, LEGACY_FRAMING
+from sandbox.render import LEGACY_FRAMING, check_framing_name
 
 
 @dataclass(frozen=True)
@@ -54,8 +54,7 @@ class GenerateConfig:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
         if len(self.image_size) != 2 or min(self.image_size) <= 0:
             raise ValueError(f"image size must be two positive ints, got {self.image_size}")
-        if self.framing not in FRAMINGS:
-            raise ValueError(f"unknown framing {self.framing!r}; valid: {', '.join(FRAMINGS)}")
+        check_framing_name(self.framing)
 
 
 def resolve_task(task: str, split: str) -> str:
