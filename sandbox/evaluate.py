@@ -475,9 +475,12 @@ def results_markdown(results: dict[str, Any]) -> str:
         + ", ".join(f"{k} {v}" for k, v in meta["versions"].items() if v),
     ]
     sizes = meta.get("observation_sizes") or {}
+    framings = meta.get("framings") or {}
     if size == TASK_DEFAULT and sizes:      # the agent may have chosen its camera size
         lines.append("- observations: " + ", ".join(
-            f"{t} {'x'.join(map(str, s)) if s else 'no image'}" for t, s in sizes.items()))
+            f"{t} {'x'.join(map(str, s)) if s else 'no image'}"
+            + (" (crop framing)" if s and framings.get(t) == "crop" else "")
+            for t, s in sizes.items()))
     if meta["command"]:
         lines.append(f"- command: `{meta['command']}`")
     ref = results.get("reference")

@@ -88,6 +88,9 @@ def test_each_agent_runs_an_episode_through_the_cli(agent, checkpoints, tmp_path
     assert meta["observation_sizes"] == {TASK: [96, 96] if from_camera else None}
     # ... framed as those frames were (the data's crop; the default squash without a camera)
     assert meta["framings"] == {TASK: "crop" if from_camera else "squash"}
+    table = (out / "results.md").read_text()
+    assert f"- observations: {TASK} " + ("96x96 (crop framing)" if from_camera else
+                                          "no image") in table
     used = meta["agent_checkpoints"][TASK]          # the run records the weights it used
     assert set(used) == set(json.loads((checkpoints / INDEX).read_text())["language_table"][agent])
     assert used["idm"]["trained_steps"] == 4 and len(used["idm"]["weights_sha256"]) == 16
