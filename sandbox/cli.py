@@ -14,7 +14,7 @@ from typing import Sequence
 
 from sandbox.evaluate import TASK_DEFAULT
 from sandbox.registry import UnknownNameError
-from sandbox.render import FRAMINGS
+from sandbox.render import DEFAULT_FRAMING, FRAMINGS
 
 
 
@@ -110,7 +110,7 @@ def build_parser() -> argparse.ArgumentParser:
     gen.add_argument("--out", type=Path, required=True, help="dataset folder")
     gen.add_argument("--image-size", type=_square_or_hw, default=(224, 224), metavar="N|HxW",
                      help="camera frame size (default 224 = 224x224)")
-    gen.add_argument("--framing", choices=FRAMINGS, default="squash",
+    gen.add_argument("--framing", choices=FRAMINGS, default=DEFAULT_FRAMING,
                      help="frames at another aspect than the camera's own: squash (default) "
                           "resizes its full view, crop keeps the centre at its vertical FOV")
     gen.add_argument("--seed", type=_non_negative_int, default=0, help="base seed (default 0)")

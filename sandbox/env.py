@@ -14,7 +14,7 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
-from sandbox.render import Renderer, check_framing_name, source_size
+from sandbox.render import DEFAULT_FRAMING, Renderer, check_framing_name, source_size
 from sandbox.task import Task
 
 INSTRUCTION_MAX_CHARS = 512
@@ -27,7 +27,7 @@ class TabletopEnv(gym.Env):
                  image_size: tuple[int, int] | None = (180, 320),
                  render_size: tuple[int, int] | None = None,
                  camera: str | None = None, max_episode_steps: int = 200,
-                 framing: str = "squash") -> None:
+                 framing: str = DEFAULT_FRAMING) -> None:
         """
         Args:
           task: what to build, reset and judge.

@@ -42,7 +42,7 @@ from sandbox.episode import EpisodeSpec, run_episode
 from sandbox.registry import (NO_PREFERENCE, UnknownNameError, agent_names,
                               agent_observation_framing, agent_observation_size,
                               agent_provenance, get_task, make_agent)
-from sandbox.render import check_framing_name
+from sandbox.render import DEFAULT_FRAMING, check_framing_name
 from sandbox.video import CODEC, DEFAULT_FPS, PIX_FMT, write_video
 from sandbox.wilson import wilson_interval
 
@@ -76,7 +76,7 @@ class EvalConfig:
     workers: int = 1
     max_steps: int = 200
     image_size: tuple[int, int] | str | None = "default"  # TASK_DEFAULT: the task's own size
-    framing: str | None = None                       # None: the agent's, else "squash"
+    framing: str | None = None                       # None: the agent's, else the default
     video: bool = True
     caption: bool = False
     progress: bool = True
@@ -202,7 +202,7 @@ class EpisodeRunner:
         """The configured framing, else the one the agent's slot model was trained on."""
         if self.config.framing is not None:
             return self.config.framing
-        return agent_observation_framing(self.config.agent, task) or "squash"
+        return agent_observation_framing(self.config.agent, task) or DEFAULT_FRAMING
 
     def env(self, task: str):
         if task not in self._envs:

@@ -24,6 +24,7 @@ import mujoco
 import numpy as np
 
 FRAMINGS = ("squash", "crop")
+DEFAULT_FRAMING = "squash"
 # Datasets and checkpoints from before framing was recorded were rendered with ``crop``.
 LEGACY_FRAMING = "crop"
 

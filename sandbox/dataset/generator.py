@@ -29,7 +29,7 @@ from sandbox.dataset.rollout import rollout
 from sandbox.dataset.writer import ShardWriter, clean_staging, finalize
 from sandbox.evaluate import episode_seed, terminate_raises, worker_environ
 from sandbox.registry import get_task, make_agent, tasks
-from sandbox.render import LEGACY_FRAMING, check_framing_name
+from sandbox.render import DEFAULT_FRAMING, LEGACY_FRAMING, check_framing_name
 
 
 @dataclass(frozen=True)
@@ -40,7 +40,7 @@ class GenerateConfig:
     split: str = "train"
     seed: int = 0
     image_size: tuple[int, int] = (224, 224)
-    framing: str = "squash"  # sandbox.render: the camera's full view resized, or "crop"
+    framing: str = DEFAULT_FRAMING  # sandbox.render: the camera's full view resized, or "crop"
     workers: int = 1
     shard_attempts: int = 25
     max_steps: int = 200

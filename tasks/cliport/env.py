@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from sandbox.env import TabletopEnv
+from sandbox.render import DEFAULT_FRAMING
 from tasks.cliport.task import MAX_BLOCKS, PutBlockInBowlTask
 
 IMAGE_SIZE = (336, 336)  # the paper's CLIPort frames
@@ -12,7 +13,7 @@ def make_env(variant: str = "seen", split: str = "test", render_mode: str | None
              image_size: tuple[int, int] | None = IMAGE_SIZE,
              render_size: tuple[int, int] | None = None, camera: str | None = None,
              max_episode_steps: int = MAX_BLOCKS + 1, place_yaw: bool = False,
-             framing: str = "squash") -> TabletopEnv:
+             framing: str = DEFAULT_FRAMING) -> TabletopEnv:
     """Each episode also stops after its own n_blocks + 1 steps (the original's limit).
     ``framing`` is accepted for a uniform interface; the square CLIPort camera has no other
     aspect of its own, so it changes nothing.

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from sandbox.env import TabletopEnv
+from sandbox.render import DEFAULT_FRAMING
 from tasks.language_table.task import LanguageTableTask
 
 MAX_EPISODE_STEPS = 200  # the original's evaluation cap (it ran up to 201 steps; we stop at 200)
@@ -11,7 +12,8 @@ MAX_EPISODE_STEPS = 200  # the original's evaluation cap (it ran up to 201 steps
 def make_env(blocks: str = "block4", task: str = "b2b", split: str = "train",
              render_mode: str | None = None, image_size: tuple[int, int] | None = (180, 320),
              render_size: tuple[int, int] | None = None, camera: str | None = None,
-             max_episode_steps: int = MAX_EPISODE_STEPS, framing: str = "squash") -> TabletopEnv:
+             max_episode_steps: int = MAX_EPISODE_STEPS,
+             framing: str = DEFAULT_FRAMING) -> TabletopEnv:
     return TabletopEnv(
         LanguageTableTask(blocks=blocks, task=task, split=split),
         render_mode=render_mode, image_size=image_size, render_size=render_size,
