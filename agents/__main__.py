@@ -1,5 +1,6 @@
 """Training and scoring commands: ``python -m agents {train-slots,eval-slots,encode-latents,
-train-slotdit,imagine-latents,train-idm,train-readout,ship,plot-curves,plot-success} ...``.
+train-slotdit,imagine-latents,train-idm,train-readout,eval-plans,ship,plot-curves,
+plot-success} ...``.
 
 Training commands set glibc's malloc to keep freed memory (``MALLOC_MMAP_MAX_=0``,
 ``MALLOC_TRIM_THRESHOLD_``, ``MALLOC_TOP_PAD_``), which more than halves CPU step times of
@@ -177,6 +178,20 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--no-progress", action="store_true")
     p.add_argument("--no-malloc-tuning", action="store_true")
 
+    p = sub.add_parser("eval-plans", help="score a predictor's plans offline: the IDM's actions "
+                                          "on them against the oracle's, on held-out latents")
+    p.add_argument("--predictor", required=True, help="SlotDiT checkpoint")
+    p.add_argument("--idm", required=True, help="IDM checkpoint")
+    p.add_argument("--latents", required=True, help="held-out latents (encode-latents)")
+    p.add_argument("--horizon", type=int, default=9, help="planned frames (default 9)")
+    p.add_argument("--samples", type=int, default=3, help="plans per start frame (default 3)")
+    p.add_argument("--every", type=int, default=9,
+                   help="start a plan every N frames of each episode (default 9)")
+    p.add_argument("--sampling-steps", type=int, default=10, help="DDIM steps (default 10)")
+    p.add_argument("--guidance-scale", type=float, help="default: the checkpoint's")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--json", help="also write the scores here")
+    p.add_argument("--threads", type=int)
     p = sub.add_parser("ship", help="copy a trained run into assets/checkpoints with a manifest")
     p.add_argument("run")
     p.add_argument("--dest", required=True, help="e.g. assets/checkpoints/slots_lt_block4_cpu")
@@ -370,6 +385,29 @@ def main(argv: list[str] | None = None) -> int:
         except (CheckpointError, ValueError, FileNotFoundError) as exc:
             raise SystemExit(str(exc)) from exc
         print(f"{lat.num_episodes} plans of {args.horizon} frames -> {args.out}")
+        return 0
+
+    if args.command == "eval-plans":
+        from agents.checkpoint import CheckpointError
+        from agents.control.plan_quality import score_plans
+        from agents.idm.train import load_idm
+        from agents.slotdit.latents import Latents
+        from agents.slotdit.train import load_predictor
+        from sandbox.atomic import write_text_atomic
+
+        try:
+            predictor = load_predictor(args.predictor, args.sampling_steps)
+            scores = score_plans(predictor, load_idm(args.idm), Latents.load(args.latents),
+                                 args.horizon, args.samples, args.every, args.guidance_scale,
+                                 args.seed)
+        except (CheckpointError, ValueError, FileNotFoundError) as exc:
+            raise SystemExit(f"eval-plans: {exc}") from exc
+        scores.update(predictor=args.predictor, idm=args.idm, latents=args.latents,
+                      sampling_steps=args.sampling_steps, seed=args.seed)
+        text = json.dumps(scores, indent=2)
+        print(text)
+        if args.json:
+            write_text_atomic(Path(args.json), text + "\n")
         return 0
 
     if args.command == "eval-slots":

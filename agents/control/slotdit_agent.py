@@ -153,9 +153,7 @@ class SlotDiTAgent:
             pairs = torch.stack([current.expand_as(futures[:, -1]), futures[:, -1]], 1)
             actions = self.idm(pairs)                                    # (N, 1, A)
         else:
-            seq = torch.cat([current.expand_as(futures[:, :1]), futures], 1)  # (N, H + 1, S, D)
-            pairs = torch.stack([seq[:, :-1], seq[:, 1:]], 2).flatten(0, 1)  # (N H, 2, S, D)
-            actions = self.idm(pairs)[:, 0].unflatten(0, (n, -1))        # (N, H, A)
+            actions = plan_actions(self.idm, current, futures)          # (N, H, A)
             actions = moving_average(actions, self.cfg.smooth)[:, : self.cfg.execute]
         best = medoid(actions)
         self.timings.add("idm", start)
@@ -168,6 +166,16 @@ class SlotDiTAgent:
         """The episode's frames with the observed and the predicted slot masks beside them
         (image slots only; state-slot agents return the frames unchanged)."""
         return slot_video(self.observer, frames, self.slot_history, self.plans, self.plan_starts)
+
+
+def plan_actions(idm, current: torch.Tensor, futures: torch.Tensor) -> torch.Tensor:
+    """The IDM's actions along plans: current slots (S, D) or (N, S, D) and planned slots
+    (N, H, S, D) -> (N, H, A), the first from (current, first planned), then each consecutive
+    planned pair."""
+    start = current.expand_as(futures[:, 0])[:, None]
+    seq = torch.cat([start, futures], 1)                                 # (N, H + 1, S, D)
+    pairs = torch.stack([seq[:, :-1], seq[:, 1:]], 2).flatten(0, 1)      # (N H, 2, S, D)
+    return idm(pairs)[:, 0].unflatten(0, futures.shape[:2])
 
 
 def clip_deltas(actions: np.ndarray, action_space, mode: str) -> np.ndarray:

@@ -1,0 +1,96 @@
+"""Offline score of a predictor's plans, as the closed-loop agent acts on them, before any
+episode runs: from frames of held-out episodes, SlotDiT plans the next ``horizon`` slot sets,
+the IDM turns them into actions (``plan_actions``, as the agent does), and these are compared
+with the actions the oracle really took from there.
+
+Scores are relative to the mean action (the IDM's training mean): ``plan`` is the plan
+actions' MSE over it (1.0: no better than always pushing the mean delta), ``true_slots`` the
+same for the IDM on the episode's true future slots (the upper bound). ``direction`` is the
+fraction of plans whose summed action points within 45 degrees of the oracle's summed action,
+``magnitude`` the ratio of mean action sizes (plan over oracle). ``python -m agents
+eval-plans``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import Any
+
+import torch
+import torch.nn.functional as F
+
+from agents.checkpoint import CheckpointError
+from agents.control.slotdit_agent import plan_actions
+from agents.slotdit.latents import Latents
+
+def start_frames(lat: Latents, horizon: int, every: int) -> list[tuple[int, int]]:
+    """(episode, frame) pairs: frames 0, every, 2 every, ... of each episode that have
+    ``horizon`` recorded actions after them."""
+    return [(e, t) for e in range(lat.num_episodes)
+            for t in range(0, lat.length(e) - horizon, every)]
+
+
+def _check(predictor, idm, lat: Latents) -> None:
+    """Refuse a predictor, IDM and latents of different slot layouts, or of open-loop plans."""
+    layouts = {"predictor": (predictor.spec.get("num_slots"), predictor.spec.get("slot_dim")),
+               "idm": (idm.cfg.num_slots, idm.cfg.slot_dim),
+               "latents": tuple(lat.slots.shape[1:])}
+    if len(set(layouts.values())) > 1:
+        raise CheckpointError(f"eval-plans: the predictor, the IDM and the latents have "
+                              f"different (slots, slot dim): {layouts}")
+    if predictor.spec.get("representation") != lat.spec.get("representation"):
+        raise CheckpointError(f"eval-plans: the predictor was trained on "
+                              f"{predictor.spec.get('representation')!r} latents, these are "
+                              f"{lat.spec.get('representation')!r}")
+    stride = int(predictor.spec.get("frame_stride", 1))
+    if stride != 1:
+        raise CheckpointError(f"eval-plans scores closed-loop plans of every frame; this "
+                              f"predictor was trained on every {stride}th frame (open loop)")
+    if idm.cfg.frames != 2 or idm.cfg.action_dim != lat.actions.shape[1]:
+        raise CheckpointError(f"eval-plans needs an IDM of frame pairs to {lat.actions.shape[1]}-D "
+                              f"actions (the latents'); this one maps {idm.cfg.frames} frames "
+                              f"to {idm.cfg.action_dim}-D")
+
+
+@torch.no_grad()
+def score_plans(predictor, idm, lat: Latents, horizon: int = 9, samples: int = 3,
+                every: int = 9, guidance_scale: float | None = None, seed: int = 0,
+                batch_size: int = 64) -> dict[str, Any]:
+    """Scores (see the module doc) over ``samples`` plans from each start frame."""
+    if horizon < 1 or samples < 1 or every < 1:
+        raise ValueError(f"horizon, samples and every must be >= 1, got {horizon}, {samples}, "
+                         f"{every}")
+    _check(predictor, idm, lat)
+    starts = start_frames(lat, horizon, every)
+    if not starts:
+        raise ValueError(f"no episode in the latents has more than {horizon} frames")
+    begin = time.perf_counter()
+    index = torch.tensor([int(lat.offsets[e]) + t for e, t in starts])
+    steps = index[:, None] + torch.arange(horizon + 1)                    # (B, H + 1)
+    true = lat.slots[steps]                                               # (B, H + 1, S, D)
+    oracle = lat.actions[steps[:, :-1]]                                   # (B, H, A)
+    words = [lat.instructions[e] for e, _ in starts]
+    base = ((oracle - idm.action_mean) ** 2).mean()
+    from_true = ((plan_actions(idm, true[:, 0], true[:, 1:]) - oracle) ** 2).mean() / base
+    gen = torch.Generator().manual_seed(seed)
+    errors, aligned, sizes = [], [], []
+    for _ in range(samples):
+        for lo in range(0, len(starts), batch_size):
+            hi = min(lo + batch_size, len(starts))
+            ctx = true[lo:hi, :1]
+            futures = predictor.rollout(ctx, horizon, words[lo:hi], guidance_scale, gen)
+            acts = plan_actions(idm, ctx[:, 0], futures)
+            ref = oracle[lo:hi]
+            errors.append(((acts - ref) ** 2).mean((1, 2)))
+            cos = F.cosine_similarity(acts.sum(1), ref.sum(1), dim=-1)
+            aligned.append(cos > math.cos(math.pi / 4))
+            sizes.append(torch.stack([acts.norm(dim=-1).mean(1), ref.norm(dim=-1).mean(1)], 1))
+    size = torch.cat(sizes).mean(0)
+    return {"starts": len(starts), "episodes": len({e for e, _ in starts}),
+            "samples": samples, "horizon": horizon,
+            "mean_action_mse": base.item(), "true_slots": from_true.item(),
+            "plan": (torch.cat(errors).mean() / base).item(),
+            "direction": torch.cat(aligned).float().mean().item(),
+            "magnitude": (size[0] / size[1]).item(),
+            "seconds": round(time.perf_counter() - begin, 1)}
