@@ -194,7 +194,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--threads", type=int)
     p = sub.add_parser("ship", help="copy a trained run into assets/checkpoints with a manifest")
     p.add_argument("run")
-    p.add_argument("--dest", required=True, help="e.g. assets/checkpoints/slots_lt_block4_cpu")
+    p.add_argument("--dest", required=True, help="e.g. assets/checkpoints/slots_lt_block4_wide")
     p.add_argument("--scores", help="JSON file of scores to record")
     p.add_argument("--command", dest="commands", action="append", default=[],
                    help="a reproducing command (repeatable)")

@@ -4,9 +4,9 @@ The shipped checkpoints live in ``assets/checkpoints/NAME`` (``config.json``, we
 ``manifest.json``); ``assets/checkpoints/agents.json`` says which of them each agent uses on
 each environment family::
 
-    {"language_table": {"slotdit": {"slots": "slots_lt_block4_cpu",
-                                    "predictor": "slotdit_lt_block4_cpu",
-                                    "idm": "idm_lt_block4_cpu"}, ...}, "cliport": {...}}
+    {"language_table": {"slotdit": {"slots": "slots_lt_block4_wide",
+                                    "predictor": "slotdit_lt_block4_wide",
+                                    "idm": "idm_lt_block4_wide"}, ...}, "cliport": {...}}
 
 ``SANDBOX_CHECKPOINTS`` points at another folder with the same layout (your own runs).
 Each checkpoint's manifest names the task its data came from; a checkpoint whose environment
