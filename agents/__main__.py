@@ -259,6 +259,9 @@ def main(argv: list[str] | None = None) -> int:
             curves[label] = points
         for item in args.target:
             label, value = item.split("=", 1)
+            if label not in curves:
+                raise SystemExit(f"plot-success: --target {label!r} names no curve; the curves "
+                                 f"are {', '.join(map(repr, curves))}")
             targets[label] = float(value)
         print(plot_success(curves, args.out, targets, args.title))
         return 0
