@@ -24,6 +24,7 @@ from agents.checkpoint import CheckpointError
 from agents.control.slotdit_agent import plan_actions
 from agents.slotdit.latents import Latents
 
+
 def start_frames(lat: Latents, horizon: int, every: int) -> list[tuple[int, int]]:
     """(episode, frame) pairs: frames 0, every, 2 every, ... of each episode that have
     ``horizon`` recorded actions after them."""

@@ -11,7 +11,7 @@ from agents.checkpoint import CheckpointError
 from agents.control.checkpoints import resolve
 from agents.control.plan_quality import score_plans, start_frames
 from agents.idm.train import load_idm
-from agents.slotdit.latents import state_slots
+from agents.slotdit.latents import Latents, state_slots
 from agents.slotdit.train import load_predictor
 from sandbox.dataset.generator import GenerateConfig, generate
 
@@ -53,8 +53,6 @@ def test_start_frames_leave_a_full_horizon():
 
 
 def test_other_slot_layouts_are_refused(fresh_state):
-    from agents.slotdit.latents import Latents
-
     image = resolve("slotdit", "language_table")
     with pytest.raises(CheckpointError, match="different \\(slots, slot dim\\)"):
         score_plans(load_predictor(image["predictor"], 2), load_idm(STATE["idm"]),
