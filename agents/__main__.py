@@ -113,7 +113,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--no-malloc-tuning", action="store_true")
 
     p = sub.add_parser("train-slotdit", help="train the SlotDiT predictor on cached latents")
-    p.add_argument("--latents", required=True, help="latents file from encode-latents")
+    p.add_argument("--latents", required=True, nargs="+",
+                   help="one or more latents files from encode-latents (one slot model), "
+                        "sampled together")
     p.add_argument("--preset", help="cpu (default) or paper; with --init: the init's")
     p.add_argument("--out", required=True, help="run folder: checkpoint, logs, pictures")
     p.add_argument("--val-latents", help="validation latents (default: hold out 10%%)")

@@ -120,6 +120,12 @@ def build_parser() -> argparse.ArgumentParser:
     gen.add_argument("--shard-attempts", type=_positive_int, default=25,
                      help="episodes attempted per shard (the unit of resumption)")
     gen.add_argument("--max-steps", type=_positive_int, default=200)
+    gen.add_argument("--prefix-agent", default=None, metavar="AGENT",
+                     help="before recording, AGENT (e.g. random) acts for 1..--prefix-steps "
+                          "steps (drawn per episode) and the oracle takes over from there: "
+                          "episodes that start from states the oracle never visits")
+    gen.add_argument("--prefix-steps", type=_non_negative_int, default=0,
+                     help="the prefix's most steps (with --prefix-agent)")
     gen.add_argument("--no-progress", action="store_true", help="hide the progress bar")
 
     ds = sub.add_parser("dataset", help="inspect a generated dataset")
@@ -154,6 +160,7 @@ def _generate(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
             seed=args.seed, image_size=args.image_size, framing=args.framing,
             workers=args.workers, ray=args.ray,
             shard_attempts=args.shard_attempts, max_steps=args.max_steps,
+            prefix_agent=args.prefix_agent, prefix_steps=args.prefix_steps,
             progress=not args.no_progress,
         )
         info = generate(config)

@@ -121,6 +121,12 @@ class TabletopEnv(gym.Env):
                                  "obs": self.task.observation(self.model, self.data),
                                  "during_step": during_step})
 
+    def record_current_frame(self) -> None:
+        """Record the scene as it is now, as a frame after a step (a recording that begins
+        mid-episode starts with it)."""
+        if self._recording:
+            self._record(during_step=False)
+
     @property
     def _recording(self) -> bool:
         return self.record_frames and self.render_mode == "rgb_array"

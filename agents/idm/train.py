@@ -28,7 +28,7 @@ from tqdm import tqdm
 from agents import checkpoint as ckpt
 from agents.csvlog import CsvLog
 from agents.idm.model import IDMConfig, InverseDynamics
-from agents.slotdit.latents import Latents
+from agents.slotdit.latents import Latents, latent_files
 
 KIND = "idm"
 
@@ -102,10 +102,6 @@ def load_idm(folder: str | Path) -> InverseDynamics:
     return model.eval()
 
 
-def _paths(files: str | Path | list[str | Path]) -> list[str | Path]:
-    return [files] if isinstance(files, (str, Path)) else list(files)
-
-
 def _init_from(model: InverseDynamics, init: str | Path, spec: dict[str, Any]) -> dict[str, Any]:
     """Load the weights (and action statistics) of an IDM to fine-tune, checked against this
     run's architecture and latents."""
@@ -127,12 +123,12 @@ def train_idm(latents: str | Path | list[str | Path], out: str | Path,
     held out."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    files = _paths(latents)
+    files = latent_files(latents)
     parts = [Latents.load(f) for f in files]
     lat = Latents.concat(parts)
     pairs = resolve_pairs(pairs, lat.actions.shape[1])
     if val_latents is not None:
-        vfiles = _paths(val_latents)
+        vfiles = latent_files(val_latents)
         train, val = lat, Latents.concat([Latents.load(f) for f in vfiles])
     else:
         splits = [p.held_out() for p in parts]

@@ -32,6 +32,11 @@ STATE_CENTRE = (0.375, 0.0)
 STATE_SCALE = (0.15, 0.3)
 
 
+def latent_files(files: str | Path | list[str | Path]) -> list[str | Path]:
+    """A latents path, or several, as a list (commands that train on several files)."""
+    return [files] if isinstance(files, (str, Path)) else list(files)
+
+
 def episode_offsets(lengths) -> torch.Tensor:
     """(E + 1,) int64 episode boundaries from the episodes' frame counts."""
     return torch.tensor(np.concatenate([[0], np.cumsum(lengths)]), dtype=torch.int64)

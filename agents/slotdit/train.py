@@ -29,7 +29,7 @@ from agents import checkpoint as ckpt
 from agents.config import ConfigMixin
 from agents.csvlog import CsvLog
 from agents.slotdit.diffusion import Diffusion, DiffusionConfig
-from agents.slotdit.latents import Latents
+from agents.slotdit.latents import Latents, latent_files
 from agents.slotdit.model import DiTConfig, SlotDiT
 from agents.slotdit.text import TextEncoder, make_text_encoder
 
@@ -211,7 +211,7 @@ def validate(pred: Predictor, lat: Latents, episodes: list[int], seed: int,
     return out
 
 
-def train_slotdit(latents: str | Path, out: str | Path, cfg: DiTConfig,
+def train_slotdit(latents: str | Path | list[str | Path], out: str | Path, cfg: DiTConfig,
                   dcfg: DiffusionConfig = DiffusionConfig(), tcfg: TrainConfig = TrainConfig(),
                   slot_checkpoint: str | Path | None = None,
                   val_latents: str | Path | None = None, val_every: int = 500,
@@ -220,10 +220,17 @@ def train_slotdit(latents: str | Path, out: str | Path, cfg: DiTConfig,
                   ) -> dict[str, Any]:
     """Train (or resume, from ``out``'s train state) a SlotDiT on cached latents. ``init``
     fine-tunes: a SlotDiT checkpoint of the same architecture and latents whose weights and
-    latent scale the run starts from (a fresh optimiser, step 0)."""
+    latent scale the run starts from (a fresh optimiser, step 0). ``latents`` may be several
+    files of one slot model (e.g. oracle episodes and episodes that start after a random
+    prefix), whose windows are drawn together."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    lat = Latents.load(latents)
+    files = latent_files(latents)
+    parts = [Latents.load(f) for f in files]
+    if len({(p.spec.get("representation"), p.spec.get("slot_checkpoint")) for p in parts}) > 1:
+        raise ValueError(f"the latents files {[str(f) for f in files]} come from different "
+                         f"representations or slot models")
+    lat = Latents.concat(parts)
     s, d = lat.slots.shape[1:]
     if (s, d) != (cfg.num_slots, cfg.slot_dim):
         cfg = cfg.with_(num_slots=s, slot_dim=d)           # the latents decide the token shape
@@ -278,7 +285,8 @@ def train_slotdit(latents: str | Path, out: str | Path, cfg: DiTConfig,
         from agents.slots.train import load_model
 
         slot_model = load_model(slot_checkpoint)
-    facts = {"latents_file": str(latents), "val_latents_file": str(val_latents or "held out"),
+    facts = {"latents_file": ", ".join(str(f) for f in files),
+             "val_latents_file": str(val_latents or "held out"),
              "train_episodes": train.num_episodes,
              "val_episodes": n_val, "windows": int(len(windows)), "train": asdict(tcfg),
              "init": init_fact}

@@ -24,6 +24,8 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, Iterator
 
+import numpy as np
+
 from sandbox.atomic import write_text_atomic
 from sandbox.dataset.rollout import rollout
 from sandbox.dataset.writer import ShardWriter, clean_staging, finalize
@@ -45,6 +47,8 @@ class GenerateConfig:
     shard_attempts: int = 25
     max_steps: int = 200
     agent: str = "oracle"
+    prefix_agent: str | None = None  # acts 1..prefix_steps unrecorded steps before ``agent``
+    prefix_steps: int = 0
     ray: str | None = None
     progress: bool = True
 
@@ -55,6 +59,10 @@ class GenerateConfig:
         if len(self.image_size) != 2 or min(self.image_size) <= 0:
             raise ValueError(f"image size must be two positive ints, got {self.image_size}")
         check_framing_name(self.framing)
+        if self.prefix_steps < 0 or (self.prefix_agent is None) != (self.prefix_steps == 0):
+            raise ValueError(f"a prefix needs both an agent and a positive step count, got "
+                             f"prefix_agent={self.prefix_agent!r}, prefix_steps="
+                             f"{self.prefix_steps}")
 
 
 def resolve_task(task: str, split: str) -> str:
@@ -115,8 +123,12 @@ def run_shard(cfg: GenerateConfig, task: str, shard: int) -> dict[str, Any]:
         for attempt in range(shard * cfg.shard_attempts, (shard + 1) * cfg.shard_attempts):
             seed = attempt_seed(cfg, task, attempt)
             agent = make_agent(cfg.agent, spec, env, seed)
-            record = rollout(env, agent, seed, cfg.max_steps)
-            if record.success:
+            prefix, steps = None, 0
+            if cfg.prefix_agent is not None:
+                prefix = make_agent(cfg.prefix_agent, spec, env, seed)
+                steps = int(np.random.default_rng([seed, 1]).integers(1, cfg.prefix_steps + 1))
+            record = rollout(env, agent, seed, cfg.max_steps, prefix, steps)
+            if record is not None and record.success:
                 record.meta["attempt"] = attempt
                 writer.add(record)
                 kept.append(seed)
@@ -178,6 +190,8 @@ def generate(cfg: GenerateConfig) -> dict[str, Any]:
     if config_path.exists():
         previous = json.loads(config_path.read_text())
         previous.setdefault("framing", LEGACY_FRAMING)
+        previous.setdefault("prefix_agent", None)
+        previous.setdefault("prefix_steps", 0)
         if previous != settings:
             raise ValueError(f"{root} holds a dataset generated with other settings: {previous}; "
                              f"use another --out or the same settings ({settings})")
@@ -222,6 +236,8 @@ def generate(cfg: GenerateConfig) -> dict[str, Any]:
     finalize(root, order, fps=env.unwrapped.video_fps, robot_type=getattr(getattr(env.unwrapped.task, "robot", None), "name", "unknown"),
                     max_episodes=cfg.episodes, extra_info={
                         "sandbox": {"task": task, "split": cfg.split, "agent": cfg.agent,
+                                    "prefix_agent": cfg.prefix_agent,
+                                    "prefix_steps": cfg.prefix_steps,
                                     "base_seed": cfg.seed, "image_size": list(cfg.image_size),
                                     "framing": cfg.framing,
                                     "attempts": sum(done[s]["attempts"] for s in order),

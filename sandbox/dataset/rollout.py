@@ -5,6 +5,10 @@ requests, the frame after each step), each with its object masks and the task's 
 Row actions follow LeRobot: a frame taken inside step k carries step k's action; a frame taken
 after reset or after step k carries the action that follows it (k + 1); the last frame carries
 zeros and ``done``.
+
+With a ``prefix`` agent the episode starts elsewhere: that agent acts for ``prefix_steps``
+unrecorded steps from the reset, then ``agent`` takes over, and the record begins with the
+handover frame (DART/DAgger-style coverage of states the oracle itself never visits).
 """
 
 from __future__ import annotations
@@ -21,12 +25,23 @@ def _state_vector(obs: dict[str, Any]) -> np.ndarray:
     return np.asarray(obs["effector_translation"], dtype=np.float32).reshape(-1)
 
 
-def rollout(env, agent, seed: int, max_steps: int) -> EpisodeRecord:
-    """One episode of ``agent`` on ``env`` (built with ``render_mode="rgb_array"``)."""
+def rollout(env, agent, seed: int, max_steps: int, prefix=None,
+            prefix_steps: int = 0) -> EpisodeRecord | None:
+    """One episode of ``agent`` on ``env`` (built with ``render_mode="rgb_array"``); None when
+    the ``prefix`` agent's steps already end the episode (nothing is left to record)."""
     base = env.unwrapped
-    base.record_frames = base.record_extras = True
+    base.record_frames = base.record_extras = prefix is None
     obs, info = env.reset(seed=seed)
     instruction = instruction_text(obs.get("instruction", ""))
+    if prefix is not None:
+        prefix.reset(obs, info)
+        for _ in range(prefix_steps):
+            action = np.asarray(prefix.act(obs), dtype=np.float32).reshape(-1)
+            obs, _, terminated, truncated, info = env.step(action)
+            if terminated or truncated:
+                return None
+        base.record_frames = base.record_extras = True
+        base.record_current_frame()
     agent.reset(obs, info)
     frames = base.take_frames()
     extras = base.take_extras()
@@ -72,6 +87,7 @@ def rollout(env, agent, seed: int, max_steps: int) -> EpisodeRecord:
         objects=list(objects), object_states=states, object_info=object_info, done=done,
         primitive_index=np.asarray(rows_primitive, dtype=np.int64),
         success=bool(info.get("success", False)),
-        meta={"steps": steps, "task": info.get("task"), **{k: v for k, v in info.items()
+        meta={"steps": steps, "prefix_steps": prefix_steps if prefix is not None else 0,
+              "task": info.get("task"), **{k: v for k, v in info.items()
               if isinstance(v, (str, int, float, bool)) and k not in ("success", "is_success")}},
     )

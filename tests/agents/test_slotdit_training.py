@@ -97,6 +97,27 @@ def test_train_resume_and_rollout_from_the_checkpoint(lt_dataset, tmp_path):
     assert proc.returncode != 0 and "unknown setting 'nonsense'" in proc.stderr
 
 
+def test_training_on_several_latents_files_draws_windows_from_all(lt_dataset, tmp_path):
+    """``--latents A B``: the episodes of both files train one SlotDiT (e.g. oracle episodes
+    and episodes after a random prefix); files of different representations are refused."""
+    full = state_slots(lt_dataset, progress=False)
+    a = full.split([0, 1, 2]).save(tmp_path / "a.safetensors")
+    b = full.split([3, 4, 5]).save(tmp_path / "b.safetensors")
+    tcfg = TrainConfig(steps=2, batch_size=4, val_episodes=2, val_sampling_steps=2,
+                       warmup_steps=1)
+    train_slotdit([a, b], tmp_path / "ab", TINY, DIFF, tcfg, val_latents=b, progress=False)
+    train_slotdit(a, tmp_path / "a", TINY, DIFF, tcfg, val_latents=b, progress=False)
+    both, alone = (json.loads((tmp_path / r / "config.json").read_text()) for r in ("ab", "a"))
+    assert both["train_episodes"] == 6 and alone["train_episodes"] == 3
+    assert both["windows"] > alone["windows"]
+    assert both["latents_file"] == f"{a}, {b}"
+    b_lat = Latents.load(b)
+    b_lat.spec = {**b_lat.spec, "representation": "slots", "slot_checkpoint": "elsewhere"}
+    other = b_lat.save(tmp_path / "slots.safetensors")   # same layout, another representation
+    with pytest.raises(ValueError, match="different representations"):
+        train_slotdit([a, other], tmp_path / "mixed", TINY, DIFF, tcfg, progress=False)
+
+
 def test_fine_tuning_starts_from_the_init_checkpoint(lt_dataset, tmp_path):
     from safetensors.torch import load_file
 

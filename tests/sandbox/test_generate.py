@@ -13,6 +13,7 @@ import pytest
 
 from sandbox.dataset.generator import GenerateConfig, generate
 from sandbox.dataset.reader import SandboxDataset
+from sandbox.registry import get_task
 
 TASK = "lt-block4-b2b"
 
@@ -194,3 +195,26 @@ def test_datasets_made_one_after_another_in_one_process_keep_their_own_settings(
     assert frames[(96, 96), "crop"].shape[:2] == (96, 96)
     diff = np.abs(frames[(96, 96), "crop"].astype(int) - frames[(96, 96), "squash"]).mean()
     assert diff > 5, diff   # the same scene, framed otherwise
+
+
+def test_a_random_prefix_starts_episodes_where_the_oracle_never_goes(tmp_path):
+    """With ``--prefix-agent random`` each episode begins after 1..N unrecorded random steps
+    from the episode seed's reset: its first frame is another scene, the oracle
+    still finishes it, and the dataset says how it was made."""
+    root = tmp_path / "prefix"
+    proc = _cli(*_args(root, 2, "--prefix-agent", "random", "--prefix-steps", "8"),
+                cwd=tmp_path)
+    out, err = proc.communicate(timeout=600)
+    assert proc.returncode == 0, err[-2000:]
+    data = SandboxDataset(root)
+    assert data.num_episodes == 2 and all(data.success(e) for e in range(2))
+    env = get_task(TASK).make_env(image_size=None)
+    info = json.loads((root / "meta" / "info.json").read_text())["sandbox"]["sandbox"]
+    assert (info["prefix_agent"], info["prefix_steps"]) == ("random", 8)
+    for e in range(2):
+        assert 1 <= data.meta(e)["prefix_steps"] <= 8
+        first = data.table(e)["state"][0]
+        reset = env.reset(seed=data.seed(e))[0]["effector_translation"]
+        assert np.abs(first - reset).max() > 1e-3, (first, reset)   # the effector has moved
+    with pytest.raises(ValueError, match="both an agent and a positive step count"):
+        GenerateConfig(task=TASK, out=tmp_path / "x", episodes=1, prefix_agent="random")
