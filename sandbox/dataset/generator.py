@@ -30,7 +30,9 @@ from sandbox.atomic import write_text_atomic
 from sandbox.dataset.rollout import rollout
 from sandbox.dataset.writer import ShardWriter, clean_staging, finalize
 from sandbox.evaluate import episode_seed, terminate_raises, worker_environ
-from sandbox.registry import get_task, make_agent, tasks
+from sandbox.registry import (NO_PREFERENCE, UnknownNameError, agent_names,
+                              agent_observation_framing, agent_observation_size, get_task,
+                              make_agent, tasks)
 from sandbox.render import DEFAULT_FRAMING, LEGACY_FRAMING, check_framing_name
 
 
@@ -101,11 +103,27 @@ def done_shards(root: Path) -> dict[int, dict[str, Any]]:
 _ENVS: dict[tuple, Any] = {}
 
 
+def _prefix_view(cfg: GenerateConfig, task: str) -> tuple[int, int] | None:
+    """The camera frame a prefix agent that sees images (e.g. ``slotdit``) asks for, checked
+    against the dataset's framing; None for the oracle alone or a blind prefix."""
+    if cfg.prefix_agent is None:
+        return None
+    size = agent_observation_size(cfg.prefix_agent, task)
+    if size is NO_PREFERENCE or size is None:
+        return None
+    framing = agent_observation_framing(cfg.prefix_agent, task)
+    if framing is not None and framing != cfg.framing:
+        raise ValueError(f"the prefix agent {cfg.prefix_agent!r} sees frames framed {framing!r};"
+                         f" generate with --framing {framing}, not {cfg.framing!r}")
+    return tuple(size)
+
+
 def _env_for(cfg: GenerateConfig, task: str):
-    key = (task, tuple(cfg.image_size), cfg.framing, cfg.max_steps)
+    view = _prefix_view(cfg, task)
+    key = (task, tuple(cfg.image_size), cfg.framing, cfg.max_steps, view)
     if key not in _ENVS:
         _ENVS[key] = get_task(task).make_env(
-            render_mode="rgb_array", image_size=None, render_size=cfg.image_size,
+            render_mode="rgb_array", image_size=view, render_size=cfg.image_size,
             max_episode_steps=cfg.max_steps, framing=cfg.framing,
         )
     return _ENVS[key]
@@ -180,6 +198,10 @@ def generate(cfg: GenerateConfig) -> dict[str, Any]:
     from tqdm import tqdm
 
     task = resolve_task(cfg.task, cfg.split)
+    if cfg.prefix_agent is not None and cfg.prefix_agent not in agent_names():
+        raise UnknownNameError(f"unknown prefix agent {cfg.prefix_agent!r}; valid agents: "
+                               f"{', '.join(agent_names())}")
+    _prefix_view(cfg, task)              # a prefix agent that sees other frames: say so now
     root = Path(cfg.out)
     root.mkdir(parents=True, exist_ok=True)
     config_path = root / "generate.json"

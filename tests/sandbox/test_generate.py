@@ -13,7 +13,7 @@ import pytest
 
 from sandbox.dataset.generator import GenerateConfig, generate
 from sandbox.dataset.reader import SandboxDataset
-from sandbox.registry import get_task
+from sandbox.registry import UnknownNameError, get_task
 
 TASK = "lt-block4-b2b"
 
@@ -218,3 +218,20 @@ def test_a_random_prefix_starts_episodes_where_the_oracle_never_goes(tmp_path):
         assert np.abs(first - reset).max() > 1e-3, (first, reset)   # the effector has moved
     with pytest.raises(ValueError, match="both an agent and a positive step count"):
         GenerateConfig(task=TASK, out=tmp_path / "x", episodes=1, prefix_agent="random")
+    with pytest.raises(UnknownNameError, match="valid agents: .*random"):
+        generate(GenerateConfig(task=TASK, out=tmp_path / "y", episodes=1, prefix_agent="nobody",
+                                prefix_steps=2, progress=False))
+    assert not (tmp_path / "y").exists()
+
+
+def test_an_image_agent_as_prefix_sees_its_own_frames_while_the_dataset_keeps_its_size(tmp_path):
+    """On-policy recovery data: the shipped ``slotdit`` agent acts first on the 224x224 frames
+    it was trained on; the oracle's episode from there is recorded at the dataset's size."""
+    cfg = dict(task=TASK, episodes=1, image_size=(64, 64), shard_attempts=1, progress=False,
+               prefix_agent="slotdit", prefix_steps=3)
+    generate(GenerateConfig(out=tmp_path / "d", **cfg))
+    data = SandboxDataset(tmp_path / "d")
+    assert data.num_episodes == 1 and data.frames(0, [0]).shape == (1, 64, 64, 3)
+    assert 1 <= data.meta(0)["prefix_steps"] <= 3
+    with pytest.raises(ValueError, match="framed 'squash'; generate with --framing squash"):
+        generate(GenerateConfig(out=tmp_path / "c", framing="crop", **cfg))
