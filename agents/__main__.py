@@ -191,6 +191,8 @@ def main(argv: list[str] | None = None) -> int:
                    help="start a plan every N frames of each episode (default 9)")
     p.add_argument("--sampling-steps", type=int, default=10, help="DDIM steps (default 10)")
     p.add_argument("--guidance-scale", type=float, help="default: the checkpoint's")
+    p.add_argument("--guidance", help="what guidance drops: history+text or text (default: the "
+                                      "checkpoint's)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", help="also write the scores here")
     p.add_argument("--threads", type=int)
@@ -401,14 +403,14 @@ def main(argv: list[str] | None = None) -> int:
         from sandbox.atomic import write_text_atomic
 
         try:
-            predictor = load_predictor(args.predictor, args.sampling_steps)
+            predictor = load_predictor(args.predictor, args.sampling_steps, args.guidance)
             scores = score_plans(predictor, load_idm(args.idm), Latents.load(args.latents),
                                  args.horizon, args.samples, args.every, args.guidance_scale,
                                  args.seed)
         except (CheckpointError, ValueError, FileNotFoundError) as exc:
             raise SystemExit(f"eval-plans: {exc}") from exc
         scores.update(predictor=args.predictor, idm=args.idm, latents=args.latents,
-                      sampling_steps=args.sampling_steps, seed=args.seed)
+                      sampling_steps=args.sampling_steps, guidance=args.guidance, seed=args.seed)
         text = json.dumps(scores, indent=2)
         print(text)
         if args.json:

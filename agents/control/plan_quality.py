@@ -7,7 +7,10 @@ Scores are relative to the mean action (the IDM's training mean): ``plan`` is th
 actions' MSE over it (1.0: no better than always pushing the mean delta), ``true_slots`` the
 same for the IDM on the episode's true future slots (the upper bound). ``direction`` is the
 fraction of plans whose summed action points within 45 degrees of the oracle's summed action,
-``magnitude`` the ratio of mean action sizes (plan over oracle). ``python -m agents
+``magnitude`` the ratio of mean action sizes (plan over oracle). ``step_cosine`` is, for each
+step of the plan, the mean cosine between its action and the oracle's at that step, for the
+plans and (``true_step_cosine``) for the IDM on the true future slots: a plan whose first
+actions carry the summed direction can still point anywhere by its last. ``python -m agents
 eval-plans``.
 """
 
@@ -73,9 +76,10 @@ def score_plans(predictor, idm, lat: Latents, horizon: int = 9, samples: int = 3
     oracle = lat.actions[steps[:, :-1]]                                   # (B, H, A)
     words = [lat.instructions[e] for e, _ in starts]
     base = ((oracle - idm.action_mean) ** 2).mean()
-    from_true = ((plan_actions(idm, true[:, 0], true[:, 1:]) - oracle) ** 2).mean() / base
+    on_true = plan_actions(idm, true[:, 0], true[:, 1:])
+    from_true = ((on_true - oracle) ** 2).mean() / base
     gen = torch.Generator().manual_seed(seed)
-    errors, aligned, sizes = [], [], []
+    errors, aligned, sizes, steps_cos = [], [], [], []
     for _ in range(samples):
         for lo in range(0, len(starts), batch_size):
             hi = min(lo + batch_size, len(starts))
@@ -86,6 +90,7 @@ def score_plans(predictor, idm, lat: Latents, horizon: int = 9, samples: int = 3
             errors.append(((acts - ref) ** 2).mean((1, 2)))
             cos = F.cosine_similarity(acts.sum(1), ref.sum(1), dim=-1)
             aligned.append(cos > math.cos(math.pi / 4))
+            steps_cos.append(F.cosine_similarity(acts, ref, dim=-1))
             sizes.append(torch.stack([acts.norm(dim=-1).mean(1), ref.norm(dim=-1).mean(1)], 1))
     size = torch.cat(sizes).mean(0)
     return {"starts": len(starts), "episodes": len({e for e, _ in starts}),
@@ -94,4 +99,7 @@ def score_plans(predictor, idm, lat: Latents, horizon: int = 9, samples: int = 3
             "plan": (torch.cat(errors).mean() / base).item(),
             "direction": torch.cat(aligned).float().mean().item(),
             "magnitude": (size[0] / size[1]).item(),
+            "step_cosine": [round(c, 3) for c in torch.cat(steps_cos).mean(0).tolist()],
+            "true_step_cosine": [round(c, 3) for c in
+                                 F.cosine_similarity(on_true, oracle, dim=-1).mean(0).tolist()],
             "seconds": round(time.perf_counter() - begin, 1)}

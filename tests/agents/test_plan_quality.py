@@ -34,13 +34,17 @@ def test_shipped_state_plans_point_where_the_oracle_pushed(fresh_state, tmp_path
     out = tmp_path / "plans.json"
     assert main(["eval-plans", "--predictor", str(STATE["predictor"]), "--idm",
                  str(STATE["idm"]), "--latents", str(fresh_state), "--samples", "4",
-                 "--json", str(out)]) == 0
+                 "--guidance", "text", "--json", str(out)]) == 0
     scores = json.loads(out.read_text())
     assert scores["starts"] >= 5 and scores["samples"] == 4
     assert scores["true_slots"] < 0.05          # the IDM on the true future: near exact
     assert scores["plan"] < 0.9                 # better than always pushing the mean delta
     assert scores["direction"] > 0.6            # chance for a 45-degree cone is 0.25
     assert 0.3 < scores["magnitude"] < 1.5
+    assert len(scores["step_cosine"]) == len(scores["true_step_cosine"]) == 9
+    assert min(scores["true_step_cosine"]) > 0.9    # each true step read the oracle's way
+    assert sum(scores["step_cosine"][:3]) / 3 > 0.4  # a plan's first steps point its way
+    assert scores["guidance"] == "text"
 
 
 def test_start_frames_leave_a_full_horizon():
