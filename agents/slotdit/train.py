@@ -230,7 +230,8 @@ def train_slotdit(latents: str | Path | list[str | Path], out: str | Path, cfg: 
     if len({(p.spec.get("representation"), p.spec.get("slot_checkpoint")) for p in parts}) > 1:
         raise ValueError(f"the latents files {[str(f) for f in files]} come from different "
                          f"representations or slot models")
-    lat = Latents.concat(parts)
+    lat = parts[0] if len(parts) == 1 else Latents.concat(parts)
+    del parts                          # the concatenation is a copy: keep one in memory
     s, d = lat.slots.shape[1:]
     if (s, d) != (cfg.num_slots, cfg.slot_dim):
         cfg = cfg.with_(num_slots=s, slot_dim=d)           # the latents decide the token shape
