@@ -104,6 +104,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--names-from", help="state latents whose object-name order (LanguageTable) "
                                         "or slot count (CLIPort) to reuse, e.g. for validation "
                                         "state slots")
+    p.add_argument("--encoding", choices=("recurrent", "fresh"), default="recurrent",
+                   help="slots of each frame from the previous frame's (the slot model's "
+                        "transition) or afresh from the initial slots; an agent observes as its "
+                        "checkpoints' latents were encoded")
     p.add_argument("--frame-stride", type=int, default=1,
                    help="keep every K-th frame of each episode (and its last), e.g. for a "
                         "CLIPort predictor; the IDM's latents keep every frame")
@@ -297,6 +301,8 @@ def main(argv: list[str] | None = None) -> int:
 
         if args.state == bool(args.slots):
             raise SystemExit("give exactly one of --slots CHECKPOINT or --state")
+        if args.state and args.encoding != "recurrent":
+            raise SystemExit("--encoding applies to a slot model's slots, not to --state")
         if args.state:
             from agents.slotdit.latents import Latents
 
@@ -311,7 +317,8 @@ def main(argv: list[str] | None = None) -> int:
                 model = load_model(args.slots)
             except CheckpointError as exc:
                 raise SystemExit(str(exc)) from exc
-            lat = encode_slots(model, args.data, args.slots, args.seed, args.max_episodes)
+            lat = encode_slots(model, args.data, args.slots, args.seed, args.max_episodes,
+                               encoding=args.encoding)
         if args.frame_stride != 1:
             lat = lat.strided(args.frame_stride)
         path = lat.save(args.out)

@@ -41,7 +41,7 @@ def control_config(family: str, options: dict[str, Any]) -> ControlConfig:
     unknown = sorted(set(options) - set(valid))
     if unknown:
         raise ValueError(f"unknown agent options {unknown}; valid: {', '.join(valid)}")
-    cast = {k: (str(v) if k in ("mode", "guidance") else
+    cast = {k: (str(v) if k in ("mode", "guidance", "encode") else
                 None if str(v).lower() == "none" else
                 float(v) if k == "guidance_scale" else int(v)) for k, v in options.items()}
     return replace(DEFAULTS[family], **cast)
@@ -76,7 +76,22 @@ def _readout(folder: Path):
     return load_readout(folder)
 
 
-def _readout_observer(folders, latents: dict[str, Any], seed: int) -> ReadoutObserver:
+def encoding(latents: dict[str, Any]) -> str:
+    """How the image slots of ``latents`` were encoded (files from before the choice existed:
+    recurrent)."""
+    return latents.get("encoding", "recurrent")
+
+
+def _image_observer(folders, latents: dict[str, Any], seed: int,
+                    cfg: ControlConfig) -> ImageObserver:
+    """Encodes as ``cfg.encode`` says, by default as the IDM's latents were encoded."""
+    fresh = (cfg.encode or encoding(latents)) == "fresh"
+    return ImageObserver(_slot_model(folders["slots"]), image_size(folders["slots"]), seed,
+                         fresh=fresh)
+
+
+def _readout_observer(folders, latents: dict[str, Any], seed: int,
+                      cfg: ControlConfig) -> ReadoutObserver:
     """Image slots -> the IDM's state slots; refuses a readout of another slot model's slots or
     of another state layout."""
     if "slots" not in folders:
@@ -90,27 +105,31 @@ def _readout_observer(folders, latents: dict[str, Any], seed: int) -> ReadoutObs
     if list(readout.cfg.names) != list(latents.get("names", ())):
         raise CheckpointError(f"readout {folders['readout']} reads {list(readout.cfg.names)}; "
                               f"the IDM's state slots are {latents.get('names')}")
-    image = ImageObserver(_slot_model(folders["slots"]), image_size(folders["slots"]), seed)
+    image = _image_observer(folders, {}, seed, cfg)
     return ReadoutObserver(image, readout, latents["num_slots"])
 
 
-def _observer(folders, latents: dict[str, Any], seed: int):
+def _observer(folders, latents: dict[str, Any], seed: int, cfg: ControlConfig):
     if "readout" in folders:
-        return _readout_observer(folders, latents, seed)
-    if latents.get("representation") == "state" and latents.get("layout") == cliport_state.LAYOUT:
-        return CLIPortStateObserver(latents["num_slots"])
+        return _readout_observer(folders, latents, seed, cfg)
     if latents.get("representation") == "state":
+        if cfg.encode is not None:
+            raise ValueError(f"encode={cfg.encode} applies to image slots; this agent observes "
+                             f"privileged state slots")
+        if latents.get("layout") == cliport_state.LAYOUT:
+            return CLIPortStateObserver(latents["num_slots"])
         return StateObserver(latents["names"], latents["num_slots"])
     if "slots" not in folders:
         raise CheckpointError("an image-slot agent needs a 'slots' checkpoint in its index entry")
-    return ImageObserver(_slot_model(folders["slots"]), image_size(folders["slots"]), seed)
+    return _image_observer(folders, latents, seed, cfg)
 
 
 def _check_same_latents(a: dict[str, Any], b: dict[str, Any], what: str) -> None:
-    for key in ("representation", "num_slots", "slot_dim"):
-        if a.get(key) != b.get(key):
+    for key in ("representation", "num_slots", "slot_dim", "encoding"):
+        va, vb = ((encoding(a), encoding(b)) if key == "encoding" else (a.get(key), b.get(key)))
+        if va != vb:
             raise CheckpointError(f"{what}: the predictor and the IDM were trained on different "
-                                  f"latents ({key}: {a.get(key)!r} vs {b.get(key)!r})")
+                                  f"latents ({key}: {va!r} vs {vb!r})")
 
 
 def _build(name: str, env, seed: int, options: dict[str, Any], ground_truth: bool):
@@ -119,7 +138,7 @@ def _build(name: str, env, seed: int, options: dict[str, Any], ground_truth: boo
     folders = resolve(name, family)
     idm = _idm(folders["idm"])
     idm_spec = _read_latents(folders["idm"])
-    observer = _observer(folders, idm_spec, seed)
+    observer = _observer(folders, idm_spec, seed, cfg)
     if ground_truth:
         from agents.control.gt_slots import GTSlotsAgent
         from sandbox.registry import get_task

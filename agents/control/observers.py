@@ -111,12 +111,23 @@ class CLIPortStateObserver:
 
 
 class ImageObserver:
-    """Camera frame -> slots of a frozen ``SlotModel``; the previous slots are its state."""
+    """Camera frame -> slots of a frozen ``SlotModel``; the previous slots are its state.
+
+    With ``fresh`` every frame is encoded from the initial slots with the first frame's
+    iterations, ignoring the previous slots. The slot model was trained on 3-frame clips; over
+    the 200 frames of a failing closed-loop episode its one-iteration recurrent update loses
+    the objects (measured as ``bench/slot_binding.py`` does; on 8 such episodes an object is
+    owned in 41% of frames at steps 50-99 and 34% after, against 81-86% fresh, and its owning
+    slot changes about once a step), while fresh encodings keep them and, since each slot
+    starts from its own learned initial slot, bind the objects in the same order frame after
+    frame."""
 
     needs_image = True
 
-    def __init__(self, model, image_size: tuple[int, int] | None, seed: int) -> None:
+    def __init__(self, model, image_size: tuple[int, int] | None, seed: int,
+                 fresh: bool = False) -> None:
         self.model = model.eval()
+        self.fresh = bool(fresh)
         self.image_size = None if image_size is None else tuple(int(s) for s in image_size)
         self.seed = int(seed)
         self.prev: torch.Tensor | None = None
@@ -141,7 +152,8 @@ class ImageObserver:
 
     @torch.no_grad()
     def observe(self, obs: dict[str, Any]) -> torch.Tensor:
-        slots, _ = self.model.encode_step(self.frame(obs), self.prev, generator=self.generator)
+        prev = None if self.fresh else self.prev
+        slots, _ = self.model.encode_step(self.frame(obs), prev, generator=self.generator)
         self.prev = slots
         return slots[0]
 

@@ -15,7 +15,9 @@ tracked from where the scene really is (not in the paper). With ``smooth`` W > 1
 plan's ends) before the first ``execute`` are taken: the IDM reads each step from two noisy
 predicted slot sets, and averaging neighbouring steps trades that noise for a shorter, rounder
 path (not in the paper). Every
-observation is encoded, also between plans, so the slot model's transition keeps its state.
+observation is encoded, also between plans, so the slot model's transition keeps its state;
+with ``encode="fresh"`` each frame is encoded from the initial slots instead (not in the paper;
+see ``ImageObserver``), and by default the agent encodes as its IDM's latents were.
 
 Open loop (CLIPort): generate the future slot sets of the next ``horizon`` frames (50; the
 paper's 70 is its videos' length of one pick-and-place) from the current frame, and the IDM
@@ -34,6 +36,7 @@ import numpy as np
 import torch
 
 from agents.control.observers import Observer
+from agents.slotdit.latents import ENCODINGS
 from sandbox.episode import instruction_text
 
 
@@ -49,6 +52,7 @@ class ControlConfig:
     candidates: int = 1               # plans sampled per re-plan; the medoid's actions are used
     track: int = 0                    # 1: each action from (observed slots, the plan's next)
     smooth: int = 1                   # odd W: the plan's actions averaged over W steps
+    encode: str | None = None         # image slots: "recurrent" or "fresh"; None: as trained
 
     def __post_init__(self) -> None:
         if self.mode not in ("closed", "open"):
@@ -62,6 +66,8 @@ class ControlConfig:
             raise ValueError(f"track must be 0 or 1, got {self.track}")
         if self.candidates < 1:
             raise ValueError(f"candidates must be at least 1 plan, got {self.candidates}")
+        if self.encode is not None and self.encode not in ENCODINGS:
+            raise ValueError(f"encode must be one of {', '.join(ENCODINGS)}, got {self.encode!r}")
         if self.smooth < 1 or self.smooth % 2 == 0:
             raise ValueError(f"smooth must be an odd number of steps (1: off), got {self.smooth}")
 

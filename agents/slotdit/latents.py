@@ -1,7 +1,10 @@
 """Per-frame latents of a dataset for the predictor and the IDM: slots or privileged states.
 
 ``encode_slots`` runs a frozen stage-1 slot model over every episode, frame by frame with its
-transition (as in closed loop), from a seeded initial sample per episode. ``state_slots``
+transition (``encoding="recurrent"``), or each frame afresh from the initial slots
+(``"fresh"``, which does not drift over long closed-loop episodes; the agent's observer encodes
+the same way, ``agents.control.observers.ImageObserver``), from a seeded initial sample per
+episode. ``state_slots``
 arranges the privileged object states as one slot per object, so the same DiT can be trained on
 oracle object-centric latents: ``[x, y, cos yaw, sin yaw, one-hot name]`` for each object on the
 table and ``[x, y, 0, 0, one-hot 'effector']`` for the end effector, positions centred on the
@@ -149,12 +152,19 @@ def _episode_rows(data: SandboxDataset, e: int) -> tuple[np.ndarray, np.ndarray]
             np.array(table["state"], np.float32).reshape(data.length(e), -1)[:, :2].copy())
 
 
+# How a frame's slots are found: from the previous frame's through the transition, or afresh.
+ENCODINGS = ("recurrent", "fresh")
+
+
 @torch.no_grad()
 def encode_slots(model, root: str | Path, checkpoint: str = "", seed: int = 0,
-                 max_episodes: int | None = None, progress: bool = True) -> Latents:
+                 max_episodes: int | None = None, progress: bool = True,
+                 encoding: str = "recurrent") -> Latents:
     """Slots of every frame from a frozen slot model (``agents.slots.model.SlotModel``)."""
     from agents.slots.clips import EpisodeClips
 
+    if encoding not in ENCODINGS:
+        raise ValueError(f"encoding must be one of {', '.join(ENCODINGS)}, got {encoding!r}")
     model.eval()
     data = SandboxDataset(root)
     if checkpoint:
@@ -166,13 +176,16 @@ def encode_slots(model, root: str | Path, checkpoint: str = "", seed: int = 0,
     for e, frames in enumerate(tqdm(clips.frames, desc="encoding slots", unit="ep",
                                     disable=not progress)):
         gen = torch.Generator().manual_seed(seed * 1_000_003 + e)
-        slots.append(model.encode(frames[None], generator=gen, preprocessed=True)[0])
+        if encoding == "fresh":       # every frame a one-frame clip
+            slots.append(model.encode(frames[:, None], generator=gen, preprocessed=True)[:, 0])
+        else:
+            slots.append(model.encode(frames[None], generator=gen, preprocessed=True)[0])
         a, s = _episode_rows(data, e)
         actions.append(torch.from_numpy(a))
         effector.append(torch.from_numpy(s))
     spec = {"representation": "slots", "source": str(root), "slot_checkpoint": str(checkpoint),
             "num_slots": model.cfg.num_slots, "slot_dim": model.cfg.slot_dim,
-            "method": model.cfg.method, "seed": seed}
+            "method": model.cfg.method, "seed": seed, "encoding": encoding}
     return Latents.from_episodes(slots, actions, effector, clips.instructions, spec)
 
 

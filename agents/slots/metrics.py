@@ -46,7 +46,8 @@ def fg_ari(pred: np.ndarray, true: np.ndarray, video: bool = False) -> float:
     return float(np.mean(scores)) if scores else float("nan")
 
 
-def _ious(pred: np.ndarray, true: np.ndarray, objects: list[int], slots: int) -> np.ndarray:
+def slot_ious(pred: np.ndarray, true: np.ndarray, objects: list[int], slots: int) -> np.ndarray:
+    """IoU (len(objects), slots) of each object's label with each slot's argmax mask."""
     iou = np.zeros((len(objects), slots))
     for i, o in enumerate(objects):
         t = true == o
@@ -62,7 +63,7 @@ def best_overlap(pred: np.ndarray, true: np.ndarray, slots: int) -> tuple[float,
     objects = [int(o) for o in np.unique(true) if o != 0]
     if not objects:
         return float("nan"), float("nan")
-    iou = _ious(pred, true, objects, slots)
+    iou = slot_ious(pred, true, objects, slots)
     rows, cols = linear_sum_assignment(-iou)
     return float(iou.max(1).mean()), float(iou[rows, cols].sum() / len(objects))
 
@@ -76,7 +77,7 @@ def ownership(pred: np.ndarray, true: np.ndarray, slots: int) -> dict[int, bool]
         for p, t in zip(pred, true):
             if not (t == o).any():
                 continue
-            per_frame.append(_ious(p, t, [o], slots)[0])
+            per_frame.append(slot_ious(p, t, [o], slots)[0])
         per_frame = np.stack(per_frame)                         # (frames seen, S)
         choice = per_frame.argmax(1)
         best[o] = (int(np.bincount(choice, minlength=slots).argmax()),

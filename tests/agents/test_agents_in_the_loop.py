@@ -191,12 +191,17 @@ def test_missing_corrupt_and_wrong_task_checkpoints_give_clear_errors(checkpoint
         resolve("slotdit-state", "language_table", broken)
 
 
-def test_a_readout_of_another_slot_model_is_refused(checkpoints, tmp_path, monkeypatch):
+def _copied_config(checkpoints, tmp_path, monkeypatch, folder: str):
+    """A copy of the checkpoint folder, in use; the path and contents of ``folder``'s config."""
     other = tmp_path / "other"
     shutil.copytree(checkpoints, other)
     monkeypatch.setenv(ENV_VAR, str(other))
-    config = other / "readout" / "config.json"
-    meta = json.loads(config.read_text())
+    config = other / folder / "config.json"
+    return config, json.loads(config.read_text())
+
+
+def test_a_readout_of_another_slot_model_is_refused(checkpoints, tmp_path, monkeypatch):
+    config, meta = _copied_config(checkpoints, tmp_path, monkeypatch, "readout")
     assert meta["slot_weights_sha256"] == json.loads(
         (checkpoints / "readout" / "config.json").read_text())["slot_weights_sha256"]
     config.write_text(json.dumps({**meta, "slot_weights_sha256": "0" * 16}))
@@ -347,3 +352,52 @@ def test_smoothing_averages_the_plans_neighbouring_actions(checkpoints, monkeypa
     assert np.allclose(np.array(queues[1]), raw[:4].clamp(-0.1, 0.1).numpy(), atol=1e-6)
     assert not np.allclose(queues[1], queues[5])
     env.close()
+
+
+def test_fresh_encoding_observes_each_frame_from_the_initial_slots(checkpoints, monkeypatch):
+    from agents.control.slotdit_agent import ControlConfig
+
+    with pytest.raises(ValueError, match="encode must be one of recurrent, fresh"):
+        ControlConfig(encode="sideways")
+    monkeypatch.setenv(ENV_VAR, str(checkpoints))
+    spec = get_task(TASK)
+    env = spec.make_env(image_size=(96, 96), framing="crop")
+    try:
+        # by default the observer encodes as the IDM's latents were (here: recurrent)
+        assert not make_agent("slotdit", spec, env, 0, {"sampling_steps": "2"}).observer.fresh
+        slots = {}
+        for mode in ("recurrent", "fresh"):
+            agent = make_agent("slotdit", spec, env, 0, {"sampling_steps": "2", "encode": mode})
+            assert agent.observer.fresh == (mode == "fresh")
+            obs, info = env.reset(seed=task_episode_seed(0, TASK, 0))
+            agent.reset(obs, info)
+            obs, *_ = env.step(agent.act(obs))
+            agent.act(obs)
+            slots[mode] = agent.slot_history[1]
+        observer = agent.observer
+        gen = torch.Generator().manual_seed(observer.seed)
+        with torch.no_grad():
+            first, _ = observer.model.encode_step(observer.frame(env.reset(
+                seed=task_episode_seed(0, TASK, 0))[0]), None, generator=gen)
+            second, _ = observer.model.encode_step(observer.frame(obs), None, generator=gen)
+        assert torch.allclose(slots["fresh"], second[0], atol=1e-6)  # the first frame's slots unused
+        assert not torch.allclose(slots["recurrent"], second[0], atol=1e-3)
+        with pytest.raises(ValueError, match="applies to image slots"):
+            make_agent("slotdit-state", spec, env, 0, {"encode": "fresh"})
+    finally:
+        env.close()
+
+
+def test_a_predictor_and_idm_of_other_encodings_are_refused(checkpoints, tmp_path, monkeypatch):
+    config, meta = _copied_config(checkpoints, tmp_path, monkeypatch, "idm_img")
+    assert meta["latents"]["encoding"] == "recurrent"
+    meta["latents"]["encoding"] = "fresh"
+    config.write_text(json.dumps(meta))
+    env = get_task(TASK).make_env(image_size=(96, 96), framing="crop")
+    try:
+        with pytest.raises(CheckpointError, match="encoding: 'recurrent' vs 'fresh'"):
+            make_agent("slotdit", get_task(TASK), env, seed=0)
+        # gt-slots has no predictor: it observes as its IDM's latents were encoded
+        assert make_agent("gt-slots", get_task(TASK), env, seed=0).observer.fresh
+    finally:
+        env.close()

@@ -60,6 +60,26 @@ def test_encoded_slots_match_the_slot_model_frame_by_frame(lt_dataset, tiny_slot
     assert lat.spec["method"].startswith("mask-supervised")
 
 
+def test_fresh_encoding_finds_each_frames_slots_from_the_initial_slots(lt_dataset, tiny_slots):
+    model = SlotModel(tiny_slots).eval()
+    with torch.no_grad():
+        model.init.sigma.zero_()                     # no init noise: each frame's slots are fixed
+    fresh = encode_slots(model, lt_dataset, "tiny", max_episodes=2, progress=False,
+                         encoding="fresh")
+    rec = encode_slots(model, lt_dataset, "tiny", max_episodes=2, progress=False)
+    assert fresh.spec["encoding"] == "fresh" and rec.spec["encoding"] == "recurrent"
+    data = SandboxDataset(lt_dataset)
+    frames = torch.from_numpy(data.frames(1).transpose(0, 3, 1, 2).copy())
+    with torch.no_grad():
+        alone = torch.stack([model.encode_step(frames[t:t + 1])[0][0] for t in range(len(frames))])
+    ep = fresh.episode(1)
+    assert torch.allclose(fresh.slots[ep], alone, atol=0.05)   # no frame sees the one before
+    assert torch.allclose(rec.slots[ep][0], alone[0], atol=0.05)  # frame 0: the same either way
+    assert not torch.allclose(rec.slots[ep][1:], alone[1:], atol=0.05)
+    with pytest.raises(ValueError, match="encoding must be one of recurrent, fresh"):
+        encode_slots(model, lt_dataset, "tiny", progress=False, encoding="sideways")
+
+
 def test_train_resume_and_rollout_from_the_checkpoint(lt_dataset, tmp_path):
     lat_path = state_slots(lt_dataset, progress=False).save(tmp_path / "state.safetensors")
     out = tmp_path / "run"
