@@ -67,7 +67,8 @@ def run(agent_name: str, episodes: int, options: dict[str, str], max_steps: int)
                                max_steps=max_steps, episode=ep)
             agent = make_agent(agent_name, task, env, spec.agent_seed, options)
             observer = getattr(agent, "observer", None)
-            model = getattr(getattr(observer, "image", observer), "model", None)
+            image = getattr(observer, "image", observer)      # a readout agent's image observer
+            model = getattr(image, "model", None)
             if model is None:
                 raise SystemExit(f"agent {agent_name!r} observes no image slots")
             obs, info = env.reset(seed=spec.seed)
@@ -80,7 +81,7 @@ def run(agent_name: str, episodes: int, options: dict[str, str], max_steps: int)
             while not done and steps < max_steps:
                 labels = preprocess_labels(model.cfg, torch.from_numpy(
                     env.unwrapped.segmentation((224, 224))[0][None]))[0].numpy()
-                frame = torch.from_numpy(np.ascontiguousarray(obs["rgb"])).permute(2, 0, 1)[None]
+                frame = image.frame(obs)
                 prev, _ = model.encode_step(frame, prev, generator=gens["recurrent"])
                 fresh, _ = model.encode_step(frame, None, generator=gens["fresh"])
                 for e, slots in (("recurrent", prev[0]), ("fresh", fresh[0])):
