@@ -30,15 +30,16 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
+from agents.slotdit.latents import ENCODINGS  # noqa: E402
 from agents.slots import metrics  # noqa: E402
 from agents.slots.model import preprocess_labels  # noqa: E402
 from sandbox.atomic import write_text_atomic  # noqa: E402
 from sandbox.episode import EpisodeSpec  # noqa: E402
 from sandbox.evaluate import task_episode_seed  # noqa: E402
-from sandbox.registry import agent_observation_framing, get_task, make_agent  # noqa: E402
+from sandbox.registry import (agent_observation_framing, agent_observation_size,  # noqa: E402
+                              get_task, make_agent)
 
 TASK = "lt-block4-b2b"
-ENCODINGS = ("recurrent", "fresh")
 BINS = ((0, 10), (10, 50), (50, 100), (100, 10**9))   # step ranges the table reports
 
 
@@ -49,17 +50,17 @@ def frame_binding(model, slots: torch.Tensor, labels: np.ndarray) -> tuple[float
     _, masks = model.decode(slots[None, None])
     pred = model.masks_at_image_size(masks)[0].argmax(1).numpy()        # (1, h, w)
     own = metrics.ownership(pred, labels[None], model.cfg.num_slots)
-    best = {o: int(np.argmax(metrics.slot_ious(pred[0], labels, [o], model.cfg.num_slots)[0]))
-            for o in own}
+    ious = metrics.slot_ious(pred[0], labels, list(own), model.cfg.num_slots)
+    best = {o: int(row.argmax()) for o, row in zip(own, ious)}
     return float(np.mean(list(own.values()))) if own else float("nan"), best
 
 
 @torch.no_grad()
 def run(agent_name: str, episodes: int, options: dict[str, str], max_steps: int) -> list[dict]:
     task = get_task(TASK)
-    framing = agent_observation_framing(agent_name, TASK)
-    env = task.make_env(image_size=(224, 224), render_size=(224, 224), framing=framing,
-                        max_episode_steps=max_steps)
+    size = agent_observation_size(agent_name, TASK)       # the slot model's frame size
+    env = task.make_env(image_size=size, render_size=size, max_episode_steps=max_steps,
+                        framing=agent_observation_framing(agent_name, TASK))
     rows = []
     try:
         for ep in tqdm(range(episodes), desc="slot binding", unit="ep"):
@@ -80,7 +81,7 @@ def run(agent_name: str, episodes: int, options: dict[str, str], max_steps: int)
             steps, done = 0, False
             while not done and steps < max_steps:
                 labels = preprocess_labels(model.cfg, torch.from_numpy(
-                    env.unwrapped.segmentation((224, 224))[0][None]))[0].numpy()
+                    env.unwrapped.segmentation(size)[0][None]))[0].numpy()
                 frame = image.frame(obs)
                 prev, _ = model.encode_step(frame, prev, generator=gens["recurrent"])
                 fresh, _ = model.encode_step(frame, None, generator=gens["fresh"])
