@@ -230,6 +230,7 @@ class EpisodeRunner:
             if hasattr(agent, "close"):
                 agent.close()
         agent_s = dict(getattr(getattr(agent, "timings", None), "seconds", {}) or {})
+        settings = getattr(agent, "settings", None)   # the options it ran with, defaults resolved
         if self.config.video and hasattr(agent, "video_frames"):
             result.frames = agent.video_frames(result.frames)  # e.g. slot masks beside frames
         entry = result.record()
@@ -246,7 +247,8 @@ class EpisodeRunner:
         size = env.unwrapped.image_size
         return {"entry": entry, "wall_s": result.wall_s, "agent_s": agent_s,
                 "image_size": None if size is None else list(size),
-                "framing": env.unwrapped.framing}
+                "framing": env.unwrapped.framing,
+                "agent_settings": None if settings is None else dict(settings)}
 
     def close(self) -> None:
         for env in self._envs.values():
@@ -435,6 +437,8 @@ def run_metadata(config: EvalConfig, date: str, eval_s: float, done: list[dict[s
         # what the observations really were, after any agent's own choice
         "observation_sizes": {d["entry"]["task"]: d.get("image_size") for d in done},
         "framings": {d["entry"]["task"]: d.get("framing") for d in done},
+        # the agent's options with its defaults resolved (None for agents that do not say)
+        "agent_settings": {d["entry"]["task"]: d.get("agent_settings") for d in done},
         # which weights the agent ran with (None for agents without checkpoints)
         "agent_checkpoints": {t: agent_provenance(config.agent, t) for t in runnable},
     }
@@ -481,6 +485,12 @@ def results_markdown(results: dict[str, Any]) -> str:
             f"{t} {'x'.join(map(str, s)) if s else 'no image'}"
             + (" (crop framing)" if s and framings.get(t) == "crop" else "")
             for t, s in sizes.items()))
+    settings: dict[str, list[str]] = {}              # one line per distinct setting
+    for t, v in (meta.get("agent_settings") or {}).items():
+        if v:
+            settings.setdefault(", ".join(f"{k}={x}" for k, x in v.items()), []).append(t)
+    for text, tasks in settings.items():
+        lines.append(f"- agent settings ({', '.join(tasks)}): {text}")
     if meta["command"]:
         lines.append(f"- command: `{meta['command']}`")
     ref = results.get("reference")

@@ -82,10 +82,10 @@ def encoding(latents: dict[str, Any]) -> str:
     return latents.get("encoding", "recurrent")
 
 
-def _image_observer(folders, latents: dict[str, Any], seed: int,
-                    cfg: ControlConfig) -> ImageObserver:
-    """Encodes as ``cfg.encode`` says, by default as the IDM's latents were encoded."""
-    fresh = (cfg.encode or encoding(latents)) == "fresh"
+def _image_observer(folders, latents: dict[str, Any], seed: int, cfg: ControlConfig,
+                    default: str | None = None) -> ImageObserver:
+    """Encodes as ``cfg.encode`` says, else as ``default``, else as the IDM's latents were."""
+    fresh = (cfg.encode or default or encoding(latents)) == "fresh"
     return ImageObserver(_slot_model(folders["slots"]), image_size(folders["slots"]), seed,
                          fresh=fresh)
 
@@ -109,7 +109,14 @@ def _readout_observer(folders, latents: dict[str, Any], seed: int,
     return ReadoutObserver(image, readout, latents["num_slots"])
 
 
-def _observer(folders, latents: dict[str, Any], seed: int, cfg: ControlConfig):
+def _observer(folders, latents: dict[str, Any], seed: int, cfg: ControlConfig,
+              ground_truth: bool):
+    """The agent's observer. An image-slot SlotDiT agent encodes every frame afresh unless
+    ``encode=recurrent``: its DiT sees only the newest frame's slots, and recurrent slots lose
+    their objects over a long episode (Block-4 b2b at the paper's settings: 21.0% against
+    10.0%). ``gt-slots`` encodes as its IDM's latents were, for its IDM reads pairs of encoded
+    frames (recurrent IDM on fresh frames: 23 of the first 59 episodes, against 92.5%); a
+    readout agent as its readout was trained (recurrent)."""
     if "readout" in folders:
         return _readout_observer(folders, latents, seed, cfg)
     if latents.get("representation") == "state":
@@ -121,7 +128,7 @@ def _observer(folders, latents: dict[str, Any], seed: int, cfg: ControlConfig):
         return StateObserver(latents["names"], latents["num_slots"])
     if "slots" not in folders:
         raise CheckpointError("an image-slot agent needs a 'slots' checkpoint in its index entry")
-    return _image_observer(folders, latents, seed, cfg)
+    return _image_observer(folders, latents, seed, cfg, None if ground_truth else "fresh")
 
 
 def _check_same_latents(a: dict[str, Any], b: dict[str, Any], what: str) -> None:
@@ -138,7 +145,7 @@ def _build(name: str, env, seed: int, options: dict[str, Any], ground_truth: boo
     folders = resolve(name, family)
     idm = _idm(folders["idm"])
     idm_spec = _read_latents(folders["idm"])
-    observer = _observer(folders, idm_spec, seed, cfg)
+    observer = _observer(folders, idm_spec, seed, cfg, ground_truth)
     if ground_truth:
         from agents.control.gt_slots import GTSlotsAgent
         from sandbox.registry import get_task

@@ -20,7 +20,8 @@ import numpy as np
 import torch
 
 from agents.control.observers import Observer, peek
-from agents.control.slotdit_agent import ControlConfig, Timings, clip_deltas, slot_video
+from agents.control.slotdit_agent import (ControlConfig, Timings, agent_settings, clip_deltas,
+                                         slot_video)
 
 
 class GTSlotsAgent:
@@ -42,6 +43,10 @@ class GTSlotsAgent:
         self.plan_starts: list[int] = []
         self._queue: list[np.ndarray] = []
         self._fresh = False
+
+    @property
+    def settings(self) -> dict[str, Any]:
+        return agent_settings(self.cfg, self.observer)
 
     def reset(self, obs: dict[str, Any], info: dict[str, Any]) -> None:
         seed = self.env.episode_seed

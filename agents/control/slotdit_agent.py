@@ -17,7 +17,8 @@ predicted slot sets, and averaging neighbouring steps trades that noise for a sh
 path (not in the paper). Every
 observation is encoded, also between plans, so the slot model's transition keeps its state;
 with ``encode="fresh"`` each frame is encoded from the initial slots instead (not in the paper;
-see ``ImageObserver``), and by default the agent encodes as its IDM's latents were.
+see ``ImageObserver``). The image-slot agent encodes afresh by default and ``gt-slots`` as its
+IDM's latents were (``agents.control.factories``).
 
 Open loop (CLIPort): generate the future slot sets of the next ``horizon`` frames (50; the
 paper's 70 is its videos' length of one pick-and-place) from the current frame, and the IDM
@@ -29,7 +30,7 @@ generates ceil(horizon / k) sets to cover them.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
@@ -52,7 +53,7 @@ class ControlConfig:
     candidates: int = 1               # plans sampled per re-plan; the medoid's actions are used
     track: int = 0                    # 1: each action from (observed slots, the plan's next)
     smooth: int = 1                   # odd W: the plan's actions averaged over W steps
-    encode: str | None = None         # image slots: "recurrent" or "fresh"; None: as trained
+    encode: str | None = None         # image slots: "recurrent" or "fresh"; None: the agent's
 
     def __post_init__(self) -> None:
         if self.mode not in ("closed", "open"):
@@ -70,6 +71,15 @@ class ControlConfig:
             raise ValueError(f"encode must be one of {', '.join(ENCODINGS)}, got {self.encode!r}")
         if self.smooth < 1 or self.smooth % 2 == 0:
             raise ValueError(f"smooth must be an odd number of steps (1: off), got {self.smooth}")
+
+
+def agent_settings(cfg: ControlConfig, observer) -> dict[str, Any]:
+    """The options an agent really runs with, for the run's record: ``cfg`` with ``encode``
+    resolved to how its observer encodes image slots (None for state slots)."""
+    image = getattr(observer, "image", observer)          # a readout observer's image slots
+    fresh = getattr(image, "fresh", None)
+    return {**asdict(cfg), "encode": None if fresh is None else
+            ("fresh" if fresh else "recurrent")}
 
 
 class Timings:
@@ -106,6 +116,10 @@ class SlotDiTAgent:
         self._queue: list[np.ndarray] = []
         self._instruction = ""
         self._observed_first = False
+
+    @property
+    def settings(self) -> dict[str, Any]:
+        return agent_settings(self.cfg, self.observer)
 
     # -- Agent protocol ----------------------------------------------------------------------
     def reset(self, obs: dict[str, Any], info: dict[str, Any]) -> None:

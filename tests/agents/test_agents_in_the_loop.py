@@ -91,6 +91,12 @@ def test_each_agent_runs_an_episode_through_the_cli(agent, checkpoints, tmp_path
     table = (out / "results.md").read_text()
     assert f"- observations: {TASK} " + ("96x96 (crop framing)" if from_camera else
                                           "no image") in table
+    # ... and the options it ran with, its defaults resolved: how image slots were encoded
+    settings = meta["agent_settings"][TASK]
+    assert settings["sampling_steps"] == 2 and settings["execute"] == 9
+    assert settings["encode"] == {"slotdit": "fresh", "gt-slots": "recurrent"}.get(
+        agent, "recurrent" if from_camera else None)
+    assert "- agent settings (" + TASK + "): mode=closed" in table
     used = meta["agent_checkpoints"][TASK]          # the run records the weights it used
     assert set(used) == set(json.loads((checkpoints / INDEX).read_text())["language_table"][agent])
     assert used["idm"]["trained_steps"] == 4 and len(used["idm"]["weights_sha256"]) == 16
@@ -363,8 +369,10 @@ def test_fresh_encoding_observes_each_frame_from_the_initial_slots(checkpoints, 
     spec = get_task(TASK)
     env = spec.make_env(image_size=(96, 96), framing="crop")
     try:
-        # by default the observer encodes as the IDM's latents were (here: recurrent)
-        assert not make_agent("slotdit", spec, env, 0, {"sampling_steps": "2"}).observer.fresh
+        # by default the planning agent encodes afresh, gt-slots as its IDM's latents were
+        # (here: recurrent)
+        assert make_agent("slotdit", spec, env, 0, {"sampling_steps": "2"}).observer.fresh
+        assert not make_agent("gt-slots", spec, env, 0).observer.fresh
         slots = {}
         for mode in ("recurrent", "fresh"):
             agent = make_agent("slotdit", spec, env, 0, {"sampling_steps": "2", "encode": mode})
