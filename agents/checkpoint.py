@@ -10,8 +10,9 @@ from __future__ import annotations
 
 import hashlib
 import json
+from contextlib import contextmanager
 from pathlib import Path
-from typing import Any
+from typing import Any, Iterator
 
 import torch
 from safetensors.torch import load_file, save_file
@@ -60,6 +61,16 @@ def read_config(folder: str | Path, kind: str) -> dict[str, Any]:
         raise CheckpointError(f"checkpoint {folder} holds a {meta.get('kind')!r} model, "
                               f"expected {kind!r}")
     return meta
+
+
+@contextmanager
+def config_errors(folder: str | Path, what: str) -> Iterator[None]:
+    """Inside: a config that does not parse (KeyError, TypeError, ValueError) becomes a
+    ``CheckpointError`` naming the checkpoint and what it holds."""
+    try:
+        yield
+    except (KeyError, TypeError, ValueError) as exc:
+        raise CheckpointError(f"checkpoint {folder}: bad {what} config: {exc}") from exc
 
 
 def load_weights(folder: str | Path, model: torch.nn.Module, strict_prefixes: tuple[str, ...] = ()

@@ -93,10 +93,8 @@ def save_idm(folder: Path, model: InverseDynamics, spec: dict, **facts: Any) -> 
 
 def load_idm(folder: str | Path) -> InverseDynamics:
     meta = ckpt.read_config(folder, KIND)
-    try:
+    with ckpt.config_errors(folder, "IDM"):
         cfg = IDMConfig.from_dict(meta["config"])
-    except (KeyError, TypeError, ValueError) as exc:
-        raise ckpt.CheckpointError(f"checkpoint {folder}: bad IDM config: {exc}") from exc
     model = InverseDynamics(cfg)
     ckpt.load_weights(folder, model)
     return model.eval()

@@ -115,12 +115,10 @@ def save_predictor(folder: Path, net: SlotDiT, dcfg: DiffusionConfig, text: Text
 def load_predictor(folder: str | Path, sampling_steps: int | None = None,
                    guidance: str | None = None) -> Predictor:
     meta = ckpt.read_config(folder, KIND)
-    try:
+    with ckpt.config_errors(folder, "SlotDiT"):
         cfg = DiTConfig.from_dict(meta["config"])
         dcfg = DiffusionConfig(**meta["diffusion"])
         text = make_text_encoder(**meta["text"])
-    except (KeyError, TypeError, ValueError) as exc:
-        raise ckpt.CheckpointError(f"checkpoint {folder}: bad SlotDiT config: {exc}") from exc
     if sampling_steps is not None:
         dcfg = replace(dcfg, sampling_steps=sampling_steps)
     if guidance is not None:

@@ -150,10 +150,8 @@ def save_readout(folder: Path, model: StateReadout, **facts: Any) -> None:
 def load_readout(folder: str | Path) -> tuple[StateReadout, dict[str, Any]]:
     """The readout and its config (which records the slot model and state layout it reads)."""
     meta = ckpt.read_config(folder, KIND)
-    try:
+    with ckpt.config_errors(folder, "readout"):
         cfg = ReadoutConfig.from_dict(meta["config"])
-    except (KeyError, TypeError, ValueError) as exc:
-        raise ckpt.CheckpointError(f"checkpoint {folder}: bad readout config: {exc}") from exc
     model = StateReadout(cfg)
     ckpt.load_weights(folder, model)
     return model.eval(), meta

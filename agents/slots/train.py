@@ -50,10 +50,8 @@ def save_model(folder: Path, model: SlotModel, **facts: Any) -> None:
 def load_model(folder: str | Path, dinov2: torch.nn.Module | None = None) -> SlotModel:
     """A slot model from a checkpoint folder, in eval mode."""
     meta = ckpt.read_config(folder, KIND)
-    try:
+    with ckpt.config_errors(folder, "slot"):
         cfg = SlotConfig.from_dict(meta["config"])
-    except (KeyError, TypeError, ValueError) as exc:
-        raise ckpt.CheckpointError(f"checkpoint {folder}: bad slot config: {exc}") from exc
     model = SlotModel(cfg, dinov2)
     ckpt.load_weights(folder, model, strict_prefixes=FROZEN)
     return model.eval()

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 import torch
 
+from agents.checkpoint import CheckpointError
 from agents.idm.model import IDMConfig, InverseDynamics
 from agents.idm.train import load_idm, train_idm, transitions
 from agents.slotdit.latents import Latents, state_slots
@@ -45,6 +46,11 @@ def test_learns_held_out_actions_better_than_the_mean(lt_dataset, tmp_path):
     meta = json.loads((tmp_path / "idm" / "config.json").read_text())
     assert meta["kind"] == "idm" and meta["validation"]["ratio"] == pytest.approx(res["ratio"])
     assert model.cfg.action_dim == 2
+    config = tmp_path / "idm" / "config.json"          # a config that does not fit the model
+    config.write_text(json.dumps({**meta, "config": {**meta["config"], "depht": 2}}))
+    with pytest.raises(CheckpointError, match=r"idm: bad IDM config: unknown IDMConfig keys "
+                                              r"\['depht'\]"):
+        load_idm(tmp_path / "idm")
 
 
 def test_cliport_pairs_first_and_last_frame_of_each_pick_and_place(tmp_path):
