@@ -90,10 +90,11 @@ def _image_observer(folders, latents: dict[str, Any], seed: int, cfg: ControlCon
                          fresh=fresh)
 
 
-def _readout_observer(folders, latents: dict[str, Any], seed: int,
-                      cfg: ControlConfig) -> ReadoutObserver:
-    """Image slots -> the IDM's state slots; refuses a readout of another slot model's slots or
-    of another state layout."""
+def _readout_observer(folders, latents: dict[str, Any], seed: int, cfg: ControlConfig,
+                      default: str | None) -> ReadoutObserver:
+    """Image slots (encoded as ``cfg.encode``, else ``default``, else recurrent, as the readout
+    was trained) -> the IDM's state slots; refuses a readout of another slot model's slots or of
+    another state layout."""
     if "slots" not in folders:
         raise CheckpointError("a readout agent needs a 'slots' checkpoint in its index entry")
     readout, meta = _readout(folders["readout"])
@@ -105,7 +106,7 @@ def _readout_observer(folders, latents: dict[str, Any], seed: int,
     if list(readout.cfg.names) != list(latents.get("names", ())):
         raise CheckpointError(f"readout {folders['readout']} reads {list(readout.cfg.names)}; "
                               f"the IDM's state slots are {latents.get('names')}")
-    image = _image_observer(folders, {}, seed, cfg)
+    image = _image_observer(folders, {}, seed, cfg, default)
     return ReadoutObserver(image, readout, latents["num_slots"])
 
 
@@ -115,10 +116,12 @@ def _observer(folders, latents: dict[str, Any], seed: int, cfg: ControlConfig,
     ``encode=recurrent``: its DiT sees only the newest frame's slots, and recurrent slots lose
     their objects over a long episode (Block-4 b2b at the paper's settings: 21.0% against
     10.0%). ``gt-slots`` encodes as its IDM's latents were, for its IDM reads pairs of encoded
-    frames (recurrent IDM on fresh frames: 23 of the first 59 episodes, against 92.5%); a
-    readout agent as its readout was trained (recurrent)."""
+    frames (recurrent IDM on fresh frames: 23 of the first 59 episodes, against 92.5%). The
+    readout agents likewise: ``slotdit-readout`` fresh (45.5% against 38.0%),
+    ``gt-slots-readout`` recurrent, as its readout was trained (94.5% against 91.5% fresh)."""
+    default = None if ground_truth else "fresh"
     if "readout" in folders:
-        return _readout_observer(folders, latents, seed, cfg)
+        return _readout_observer(folders, latents, seed, cfg, default)
     if latents.get("representation") == "state":
         if cfg.encode is not None:
             raise ValueError(f"encode={cfg.encode} applies to image slots; this agent observes "
@@ -128,7 +131,7 @@ def _observer(folders, latents: dict[str, Any], seed: int, cfg: ControlConfig,
         return StateObserver(latents["names"], latents["num_slots"])
     if "slots" not in folders:
         raise CheckpointError("an image-slot agent needs a 'slots' checkpoint in its index entry")
-    return _image_observer(folders, latents, seed, cfg, None if ground_truth else "fresh")
+    return _image_observer(folders, latents, seed, cfg, default)
 
 
 def _check_same_latents(a: dict[str, Any], b: dict[str, Any], what: str) -> None:

@@ -94,8 +94,9 @@ def test_each_agent_runs_an_episode_through_the_cli(agent, checkpoints, tmp_path
     # ... and the options it ran with, its defaults resolved: how image slots were encoded
     settings = meta["agent_settings"][TASK]
     assert settings["sampling_steps"] == 2 and settings["execute"] == 9
-    assert settings["encode"] == {"slotdit": "fresh", "gt-slots": "recurrent"}.get(
-        agent, "recurrent" if from_camera else None)
+    # (the planning agents afresh, the oracle's as their IDM or readout was trained)
+    assert settings["encode"] == ({"slotdit": "fresh", "slotdit-readout": "fresh"}.get(
+        agent, "recurrent") if from_camera else None)
     assert "- agent settings (" + TASK + "): mode=closed" in table
     used = meta["agent_checkpoints"][TASK]          # the run records the weights it used
     assert set(used) == set(json.loads((checkpoints / INDEX).read_text())["language_table"][agent])
