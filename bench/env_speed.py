@@ -1,4 +1,4 @@
-"""Environment speed: steps/s with and without the 320x180 image, reset, IK, render FPS.
+"""Environment speed: steps/s with a 320x180, a 224x224 or no image; reset, IK, render FPS.
 
     python bench/env_speed.py [--steps 300] [--out bench/results/env_speed.json]
 
@@ -21,6 +21,7 @@ import numpy as np
 
 import sandbox
 from sandbox.atomic import write_text_atomic
+from sandbox.render import DEFAULT_FRAMING
 from tasks.language_table.env import make_env
 
 ORIGINAL_STEP_MS = {"block4": {"idle": 52.6, "contended": (104.0, 122.0)},
@@ -39,8 +40,13 @@ def _time(fn, n: int) -> list[float]:
 def bench_blocks(blocks: str, steps: int) -> dict:
     rng = np.random.default_rng(0)
     res: dict = {}
-    for label, image in (("with_image", (180, 320)), ("no_image", None)):
-        env = make_env(blocks, "b2b", image_size=image)
+    # the original's 320x180 frame, no image, and the agents' 224x224 observation both ways
+    # (squash, the default: the full view rendered 224x398 and resized; crop: rendered 224x224)
+    for label, image, framing in (("with_image", (180, 320), DEFAULT_FRAMING),
+                                  ("no_image", None, DEFAULT_FRAMING),
+                                  ("224_squash", (224, 224), "squash"),
+                                  ("224_crop", (224, 224), "crop")):
+        env = make_env(blocks, "b2b", image_size=image, framing=framing)
         resets = _time(lambda: env.reset(seed=int(rng.integers(1 << 30))), 10)
         env.reset(seed=0)
         step_times = _time(lambda: env.step(rng.uniform(-0.1, 0.1, 2)), steps)
@@ -91,7 +97,9 @@ def main() -> None:
         print(f"{b}: step {r['step_ms_with_image']:.2f} ms with image "
               f"({r['steps_per_s_with_image']:.0f} steps/s), {r['step_ms_no_image']:.2f} ms without "
               f"({r['steps_per_s_no_image']:.0f} steps/s); reset {r['reset_ms_with_image']:.1f} ms; "
-              f"IK {r['ik_solve_ms']:.2f} ms; render {r['render_fps_224x224']:.0f} fps 224x224, "
+              f"224x224 obs {r['step_ms_224_squash']:.2f} ms squash, "
+              f"{r['step_ms_224_crop']:.2f} ms crop; IK {r['ik_solve_ms']:.2f} ms; "
+              f"render {r['render_fps_224x224']:.0f} fps 224x224, "
               f"{r['render_fps_180x320']:.0f} fps 320x180; x{r['speedup_vs_original_idle']:.1f} vs "
               f"original idle, x{r['speedup_vs_original_contended'][0]:.1f}-"
               f"{r['speedup_vs_original_contended'][1]:.1f} vs its contended 85-122 ms; "
