@@ -164,6 +164,7 @@ def train_idm(latents: str | Path | list[str | Path], out: str | Path,
     vlog = CsvLog(out / "val.csv", ["step", "wall_s", "mse", "mean_predictor_mse", "ratio",
                                     "transitions", "train_loss"])
     last: dict[str, Any] = {}
+    validated = -1                  # the step `last` was measured at
     deadline = None if max_minutes is None else time.monotonic() + 60 * max_minutes
     bar = tqdm(total=steps, initial=step, desc="train-idm", unit="step", disable=not progress)
     loss = torch.zeros(())
@@ -183,6 +184,7 @@ def train_idm(latents: str | Path | list[str | Path], out: str | Path,
             if step % val_every == 0 or step == steps:
                 model.eval()
                 last = evaluate(model, val, mean_action, pairs)
+                validated = step
                 model.train()
                 vlog.write({"step": step, "wall_s": round(wall, 1),
                             "train_loss": float(loss.detach()), **last})
@@ -191,7 +193,7 @@ def train_idm(latents: str | Path | list[str | Path], out: str | Path,
                          validation=last)
                 ckpt.save_train_state(out, {"optimizer": opt.state_dict(), "step": step,
                                             "wall_s": wall})
-        if not last:
+        if validated != step:            # stopped by the deadline between validations
             model.eval()
             last = evaluate(model, val, mean_action, pairs)
         save_idm(out, model, lat.spec, **facts, steps=step, wall_s=round(wall, 1),

@@ -119,6 +119,7 @@ def train_readout(slots_latents: str | Path, state_latents: str | Path, out: str
     bar = tqdm(total=steps, initial=step, desc="train-readout", unit="step",
                disable=not progress)
     last: dict[str, Any] = {}
+    validated = -1                  # the step `last` was measured at
     loss = torch.zeros(())
     try:
         while step < steps and (deadline is None or time.monotonic() < deadline):
@@ -148,6 +149,7 @@ def train_readout(slots_latents: str | Path, state_latents: str | Path, out: str
             if step % val_every == 0 or step == steps:
                 model.eval()
                 last = evaluate(model, vimg, vst)
+                validated = step
                 model.train()
                 vlog.write({"step": step, "wall_s": round(wall, 1),
                             "train_loss": float(loss.detach()), **last})
@@ -156,7 +158,7 @@ def train_readout(slots_latents: str | Path, state_latents: str | Path, out: str
                              validation=last)
                 ckpt.save_train_state(out, {"optimizer": opt.state_dict(), "step": step,
                                             "wall_s": wall})
-        if not last:
+        if validated != step:            # stopped by the deadline between validations
             model.eval()
             last = evaluate(model, vimg, vst)
         save_readout(out, model, **facts, steps=step, wall_s=round(wall, 1), validation=last)

@@ -32,3 +32,13 @@ def tiny_slot_config() -> SlotConfig:
                       decoder_hidden=16, decoder_layers=3, image_decoder_channels=8,
                       image_decoder_mult=(1, 1), clip_length=3, batch_size=2, lr=3e-3,
                       warmup_steps=2, total_steps=6, mask_supervision=True)
+
+
+@pytest.fixture
+def stepping_clock(monkeypatch):
+    """Makes a training module's ``time.monotonic`` a clock that moves 1 s each time it is read,
+    so that ``max_minutes`` stops its loop at a step the test can know."""
+    def install(module) -> None:
+        clock = iter(range(10**6))
+        monkeypatch.setattr(module, "time", type("Clock", (), {"monotonic": lambda: next(clock)}))
+    return install

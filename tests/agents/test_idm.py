@@ -10,7 +10,8 @@ import torch
 
 from agents.checkpoint import CheckpointError
 from agents.idm.model import IDMConfig, InverseDynamics
-from agents.idm.train import load_idm, train_idm, transitions
+from agents.idm import train as idm_train
+from agents.idm.train import evaluate, load_idm, train_idm, transitions
 from agents.slotdit.latents import Latents, state_slots
 
 
@@ -51,6 +52,24 @@ def test_learns_held_out_actions_better_than_the_mean(lt_dataset, tmp_path):
     with pytest.raises(CheckpointError, match=r"idm: bad IDM config: unknown IDMConfig keys "
                                               r"\['depht'\]"):
         load_idm(tmp_path / "idm")
+
+
+def test_a_deadline_stop_records_the_validation_of_the_weights_it_saves(lt_dataset, tmp_path,
+                                                                       stepping_clock):
+    """``max_minutes`` may stop training between two validations; the checkpoint then records
+    a validation of its own weights, not the last one measured before them."""
+    lat = state_slots(lt_dataset, progress=False)
+    train = lat.split([0, 1, 2, 3, 4]).save(tmp_path / "train.safetensors")
+    val = lat.split([5]).save(tmp_path / "val.safetensors")
+    stepping_clock(idm_train)          # the deadline stops it after step 3
+    res = train_idm(train, tmp_path / "idm", IDMConfig(width=32, depth=1, heads=2, mlp=64),
+                    steps=50, batch_size=8, lr=1e-3, val_latents=val, val_every=2,
+                    max_minutes=9 / 60, progress=False)
+    assert 2 < res["step"] < 50 and res["step"] % 2 == 1, res   # stopped between validations
+    meta = json.loads((tmp_path / "idm" / "config.json").read_text())
+    assert meta["steps"] == res["step"]
+    mse = evaluate(load_idm(tmp_path / "idm"), Latents.load(val), torch.zeros(2))["mse"]
+    assert meta["validation"]["mse"] == pytest.approx(mse, rel=1e-6)
 
 
 def test_cliport_pairs_first_and_last_frame_of_each_pick_and_place(tmp_path):
