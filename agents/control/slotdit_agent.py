@@ -73,13 +73,19 @@ class ControlConfig:
             raise ValueError(f"smooth must be an odd number of steps (1: off), got {self.smooth}")
 
 
-def agent_settings(cfg: ControlConfig, observer) -> dict[str, Any]:
+def agent_settings(cfg: ControlConfig, observer, predictor=None) -> dict[str, Any]:
     """The options an agent really runs with, for the run's record: ``cfg`` with ``encode``
-    resolved to how its observer encodes image slots (None for state slots)."""
+    resolved to how its observer encodes image slots (None for state slots) and, where it
+    samples plans from ``predictor``, the sampler's settings that ``cfg`` leaves to it."""
     image = getattr(observer, "image", observer)          # a readout observer's image slots
     fresh = getattr(image, "fresh", None)
-    return {**asdict(cfg), "encode": None if fresh is None else
-            ("fresh" if fresh else "recurrent")}
+    out = {**asdict(cfg), "encode": None if fresh is None else ("fresh" if fresh else "recurrent")}
+    if predictor is not None:                 # loaded with cfg's steps and guidance, if any
+        d = predictor.diffusion.cfg
+        out.update(sampling_steps=d.sampling_steps, guidance=d.guidance,
+                   guidance_scale=d.guidance_scale if cfg.guidance_scale is None
+                   else cfg.guidance_scale)
+    return out
 
 
 class Timings:
@@ -119,7 +125,7 @@ class SlotDiTAgent:
 
     @property
     def settings(self) -> dict[str, Any]:
-        return agent_settings(self.cfg, self.observer)
+        return agent_settings(self.cfg, self.observer, self.predictor)
 
     # -- Agent protocol ----------------------------------------------------------------------
     def reset(self, obs: dict[str, Any], info: dict[str, Any]) -> None:

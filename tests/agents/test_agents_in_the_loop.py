@@ -5,6 +5,7 @@ missing, corrupt and wrong-task checkpoints give clear errors."""
 
 import json
 import shutil
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -100,6 +101,11 @@ def test_each_agent_runs_an_episode_through_the_cli(agent, checkpoints, tmp_path
     assert "- agent settings (" + TASK + "): mode=closed" in table
     used = meta["agent_checkpoints"][TASK]          # the run records the weights it used
     assert set(used) == set(json.loads((checkpoints / INDEX).read_text())["language_table"][agent])
+    if "predictor" in used:                        # the sampler's settings left to the checkpoint
+        diffusion = json.loads((Path(used["predictor"]["folder"]) / "config.json").read_text()
+                               )["diffusion"]
+        assert (settings["guidance"], settings["guidance_scale"]) == (
+            diffusion["guidance"], diffusion["guidance_scale"]), (settings, diffusion)
     assert used["idm"]["trained_steps"] == 4 and len(used["idm"]["weights_sha256"]) == 16
     from agents.curves import eval_point, parse_point, plot_success
 
