@@ -63,6 +63,17 @@ def _overrides(pairs: list[str]) -> dict:
     return out
 
 
+def _run_options(p: argparse.ArgumentParser, progress: bool = True) -> None:
+    """The options the compute commands share: torch threads, a switch for the progress bar
+    (``progress``) and, for the training commands, one for the allocator tuning."""
+    p.add_argument("--threads", type=int, help="torch threads (default: all cores)")
+    if progress:
+        p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    if p.prog.split()[-1] in TRAINING:            # the sub-command's name
+        p.add_argument("--no-malloc-tuning", action="store_true",
+                       help="do not re-execute with glibc's malloc tuned (MALLOC_* variables)")
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv and argv[0] in TRAINING:
@@ -82,9 +93,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--ckpt-every", type=int, default=250)
     p.add_argument("--max-episodes", type=int, help="use only the first N episodes")
     p.add_argument("--max-minutes", type=float, help="stop (with a checkpoint) after this long")
-    p.add_argument("--threads", type=int, help="torch threads (default: all cores)")
-    p.add_argument("--no-progress", action="store_true")
-    p.add_argument("--no-malloc-tuning", action="store_true")
+    _run_options(p)
 
     p = sub.add_parser("eval-slots", help="score a slot checkpoint against ground-truth masks")
     p.add_argument("checkpoint")
@@ -93,7 +102,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--clips", type=int, default=200, help="clips to score (spread evenly)")
     p.add_argument("--json", help="also write the scores here")
     p.add_argument("--picture", help="write a slot-mask picture of the first clip here")
-    p.add_argument("--threads", type=int)
+    _run_options(p, progress=False)
     p = sub.add_parser("encode-latents",
                        help="cache per-frame latents of a dataset: slots of a frozen slot "
                             "model, or privileged state slots")
@@ -113,8 +122,7 @@ def main(argv: list[str] | None = None) -> int:
                         "CLIPort predictor; the IDM's latents keep every frame")
     p.add_argument("--max-episodes", type=int)
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--threads", type=int)
-    p.add_argument("--no-malloc-tuning", action="store_true")
+    _run_options(p, progress=False)
 
     p = sub.add_parser("train-slotdit", help="train the SlotDiT predictor on cached latents")
     p.add_argument("--latents", required=True, nargs="+",
@@ -132,9 +140,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--val-every", type=int, default=500)
     p.add_argument("--ckpt-every", type=int, default=500)
     p.add_argument("--max-minutes", type=float)
-    p.add_argument("--threads", type=int)
-    p.add_argument("--no-progress", action="store_true")
-    p.add_argument("--no-malloc-tuning", action="store_true")
+    _run_options(p)
     p = sub.add_parser("imagine-latents",
                        help="SlotDiT's plans from frames of a latents file, with the actions "
                             "really taken, for training the IDM on predicted slots")
@@ -147,9 +153,7 @@ def main(argv: list[str] | None = None) -> int:
                    help="DDIM steps, as the agent will use (default 10)")
     p.add_argument("--batch-size", type=int, default=128)
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--threads", type=int)
-    p.add_argument("--no-progress", action="store_true")
-    p.add_argument("--no-malloc-tuning", action="store_true")
+    _run_options(p)
     p = sub.add_parser("train-idm", help="train the inverse dynamics model on cached latents")
     p.add_argument("--latents", required=True, nargs="+",
                    help="one or more latents files (e.g. true and imagined), sampled together")
@@ -164,9 +168,7 @@ def main(argv: list[str] | None = None) -> int:
                    help="frame pairs: consecutive (LanguageTable), first and last of each "
                         "pick-and-place (CLIPort); auto picks by the action's size")
     p.add_argument("--max-minutes", type=float)
-    p.add_argument("--threads", type=int)
-    p.add_argument("--no-progress", action="store_true")
-    p.add_argument("--no-malloc-tuning", action="store_true")
+    _run_options(p)
 
     p = sub.add_parser("train-readout",
                        help="train the object-state readout of image slots (resumable)")
@@ -180,9 +182,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--lr", type=float, default=1e-3)
     p.add_argument("--val-every", type=int, default=500)
     p.add_argument("--max-minutes", type=float)
-    p.add_argument("--threads", type=int)
-    p.add_argument("--no-progress", action="store_true")
-    p.add_argument("--no-malloc-tuning", action="store_true")
+    _run_options(p)
 
     p = sub.add_parser("eval-plans", help="score a predictor's plans offline: the IDM's actions "
                                           "on them against the oracle's, on held-out latents")
@@ -199,7 +199,7 @@ def main(argv: list[str] | None = None) -> int:
                                       "checkpoint's)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", help="also write the scores here")
-    p.add_argument("--threads", type=int)
+    _run_options(p, progress=False)
     p = sub.add_parser("ship", help="copy a trained run into assets/checkpoints with a manifest")
     p.add_argument("run")
     p.add_argument("--dest", required=True, help="e.g. assets/checkpoints/slots_lt_block4_wide")
