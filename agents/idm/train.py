@@ -16,19 +16,16 @@ ratio: below 1 the IDM has learned something.
 
 from __future__ import annotations
 
-import time
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
-from tqdm import tqdm
-
 from agents import checkpoint as ckpt
-from agents.csvlog import CsvLog
 from agents.idm.model import IDMConfig, InverseDynamics
 from agents.slotdit.latents import Latents, latent_files
+from agents.training_loop import Schedule, run_loop
 
 KIND = "idm"
 
@@ -161,45 +158,31 @@ def train_idm(latents: str | Path | list[str | Path], out: str | Path,
              "pairs": pairs, "train_transitions": int(len(idx)), "lr": lr, "batch_size": batch_size,
              "grad_clip": grad_clip, "seed": seed,
              **({"init": init_fact} if init_fact else {})}
-    vlog = CsvLog(out / "val.csv", ["step", "wall_s", "mse", "mean_predictor_mse", "ratio",
-                                    "transitions", "train_loss"])
-    last: dict[str, Any] = {}
-    validated = -1                  # the step `last` was measured at
-    deadline = None if max_minutes is None else time.monotonic() + 60 * max_minutes
-    bar = tqdm(total=steps, initial=step, desc="train-idm", unit="step", disable=not progress)
-    loss = torch.zeros(())
-    try:
-        while step < steps and (deadline is None or time.monotonic() < deadline):
-            t0 = time.monotonic()
-            rng = np.random.default_rng([seed, step])
-            slots, actions = batch(train, idx[rng.integers(0, len(idx), batch_size)])
-            loss = model.loss(slots, actions)
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            torch.nn.utils.clip_grad_norm_(model.parameters(), grad_clip)
-            opt.step()
-            step += 1
-            wall += time.monotonic() - t0
-            bar.update(1)
-            if step % val_every == 0 or step == steps:
-                model.eval()
-                last = evaluate(model, val, mean_action, pairs)
-                validated = step
-                model.train()
-                vlog.write({"step": step, "wall_s": round(wall, 1),
-                            "train_loss": float(loss.detach()), **last})
-                bar.set_postfix(ratio=f"{last['ratio']:.3f}")
-                save_idm(out, model, lat.spec, **facts, steps=step, wall_s=round(wall, 1),
-                         validation=last)
-                ckpt.save_train_state(out, {"optimizer": opt.state_dict(), "step": step,
-                                            "wall_s": wall})
-        if validated != step:            # stopped by the deadline between validations
-            model.eval()
-            last = evaluate(model, val, mean_action, pairs)
+
+    def train_step(step: int) -> dict[str, float]:
+        rng = np.random.default_rng([seed, step])
+        slots, actions = batch(train, idx[rng.integers(0, len(idx), batch_size)])
+        loss = model.loss(slots, actions)
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(model.parameters(), grad_clip)
+        opt.step()
+        return {"loss": float(loss.detach())}
+
+    def validate(step: int) -> dict[str, Any]:
+        model.eval()
+        scores = evaluate(model, val, mean_action, pairs)
+        model.train()
+        return scores
+
+    def checkpoint(step: int, wall: float, last: dict[str, Any]) -> None:
         save_idm(out, model, lat.spec, **facts, steps=step, wall_s=round(wall, 1),
                  validation=last)
         ckpt.save_train_state(out, {"optimizer": opt.state_dict(), "step": step, "wall_s": wall})
-    finally:
-        bar.close()
-        vlog.close()
-    return {"step": step, "wall_s": wall, **last}
+
+    return run_loop(out, "train-idm", Schedule(steps, val_every, max_minutes=max_minutes),
+                    train_step, validate, checkpoint, start=(step, wall),
+                    val_fields=["mse", "mean_predictor_mse", "ratio", "transitions",
+                                "train_loss"],
+                    describe=lambda s: f"held-out MSE {s['mse']:.3g}, ratio {s['ratio']:.3f}",
+                    progress=progress)

@@ -16,22 +16,19 @@ the checkpoint) so the diffusion sees unit-variance data.
 from __future__ import annotations
 
 import copy
-import time
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
-from tqdm import tqdm
-
 from agents import checkpoint as ckpt
 from agents.config import ConfigMixin
-from agents.csvlog import CsvLog
 from agents.slotdit.diffusion import Diffusion, DiffusionConfig
 from agents.slotdit.latents import Latents, latent_files
 from agents.slotdit.model import DiTConfig, SlotDiT
 from agents.slotdit.text import TextEncoder, make_text_encoder
+from agents.training_loop import Schedule, run_loop
 
 KIND = "slotdit"
 HORIZONS = (9, 19, 29)
@@ -291,76 +288,50 @@ def train_slotdit(latents: str | Path | list[str | Path], out: str | Path, cfg: 
              "init": init_fact}
     val_pred = Predictor(ema, Diffusion(replace(dcfg, sampling_steps=tcfg.val_sampling_steps)),
                          text, latent_scale, lat.spec)
-    log = CsvLog(out / "train.csv", ["step", "wall_s", "lr", "loss"])
     horizons = [f"{m}_{h}" for h in HORIZONS for m in ("mse", "n")]
-    vfields = ["step", "wall_s", "mse", "mse_matched", "mse_static", *horizons, "psnr", "ssim"]
-    vlog = CsvLog(out / "val.csv", vfields)
-    last: dict[str, Any] = {}
 
-    def do_validate() -> dict[str, Any]:
+    def train_step(step: int) -> dict[str, float]:
+        rng = np.random.default_rng([tcfg.seed, step])
+        pick = windows[rng.integers(0, len(windows), tcfg.batch_size)]
+        x0 = torch.stack([train.slots[int(train.offsets[e]) + st:
+                                      int(train.offsets[e]) + st + cfg.window]
+                          for e, st in pick]) * latent_scale
+        tok, mask = cache([train.instructions[e] for e, _ in pick])
+        null = torch.from_numpy(rng.random(tcfg.batch_size) < tcfg.text_dropout)
+        gen = torch.Generator().manual_seed(tcfg.seed * 1_000_003 + step)
+        lr = lr_at(tcfg, step)
+        for g in opt.param_groups:
+            g["lr"] = lr
+        loss = diffusion.loss(net, x0, tok, mask, null, gen)
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(net.parameters(), tcfg.grad_clip)
+        opt.step()
+        with torch.no_grad():
+            decay = min(tcfg.ema_decay, (1 + step) / (10 + step))
+            for pe, pn in zip(ema.parameters(), net.parameters()):
+                pe.lerp_(pn, 1 - decay)
+        return {"lr": lr, "loss": float(loss.detach())}
+
+    def do_validate(step: int) -> dict[str, Any]:
         ema.eval()
-        res = validate(val_pred, val, val_eps, tcfg.seed, slot_model,
-                       out / "pictures" / f"val_{step:06d}.png",
-                       f"step {step}: true (top) vs predicted (bottom) frames", cache)
-        vlog.write({"step": step, "wall_s": round(wall, 1), **res})
-        return res
+        return validate(val_pred, val, val_eps, tcfg.seed, slot_model,
+                        out / "pictures" / f"val_{step:06d}.png",
+                        f"step {step}: true (top) vs predicted (bottom) frames", cache)
 
-    def checkpoint() -> None:
+    def checkpoint(step: int, wall: float, last: dict[str, Any]) -> None:
         save_predictor(out, ema, dcfg, text, latent_scale, lat.spec, **facts, steps=step,
                        wall_s=round(wall, 1), last_validation=last)
         ckpt.save_train_state(out, {"net": net.state_dict(), "ema": ema.state_dict(),
                                     "optimizer": opt.state_dict(), "step": step, "wall_s": wall})
 
-    deadline = None if max_minutes is None else time.monotonic() + 60 * max_minutes
-    bar = tqdm(total=tcfg.steps, initial=step, desc="train-slotdit", unit="step",
-               disable=not progress, dynamic_ncols=True)
     net.train()
-    try:
-        while step < tcfg.steps:
-            if deadline is not None and time.monotonic() > deadline:
-                break
-            t0 = time.monotonic()
-            rng = np.random.default_rng([tcfg.seed, step])
-            pick = windows[rng.integers(0, len(windows), tcfg.batch_size)]
-            x0 = torch.stack([train.slots[int(train.offsets[e]) + st:
-                                          int(train.offsets[e]) + st + cfg.window]
-                              for e, st in pick]) * latent_scale
-            tok, mask = cache([train.instructions[e] for e, _ in pick])
-            null = torch.from_numpy(rng.random(tcfg.batch_size) < tcfg.text_dropout)
-            gen = torch.Generator().manual_seed(tcfg.seed * 1_000_003 + step)
-            lr = lr_at(tcfg, step)
-            for g in opt.param_groups:
-                g["lr"] = lr
-            loss = diffusion.loss(net, x0, tok, mask, null, gen)
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            torch.nn.utils.clip_grad_norm_(net.parameters(), tcfg.grad_clip)
-            opt.step()
-            with torch.no_grad():
-                decay = min(tcfg.ema_decay, (1 + step) / (10 + step))
-                for pe, pn in zip(ema.parameters(), net.parameters()):
-                    pe.lerp_(pn, 1 - decay)
-            step += 1
-            wall += time.monotonic() - t0
-            if step % log_every == 0 or step == 1:
-                log.write({"step": step, "wall_s": round(wall, 2), "lr": lr,
-                           "loss": float(loss.detach())})
-                bar.set_postfix(loss=f"{float(loss.detach()):.4f}")
-            bar.update(1)
-            if step % val_every == 0:
-                t1 = time.monotonic()
-                last = do_validate()
-                bar.write(f"step {step}: " + ", ".join(
-                    f"{k} {v:.4f}" for k, v in last.items() if k.startswith(("mse", "psnr"))))
-                wall += time.monotonic() - t1
-            if step % ckpt_every == 0:
-                checkpoint()
-        if not last or step % val_every != 0:
-            last = do_validate()
-        checkpoint()
-    finally:
-        bar.close()
-        log.close()
-        vlog.close()
-    return {"step": step, "wall_s": wall, **last}
+    return run_loop(out, "train-slotdit",
+                    Schedule(tcfg.steps, val_every, ckpt_every, log_every, max_minutes),
+                    train_step, do_validate, checkpoint, start=(step, wall),
+                    train_fields=["lr", "loss"],
+                    val_fields=["mse", "mse_matched", "mse_static", *horizons, "psnr", "ssim"],
+                    describe=lambda r: ", ".join(f"{k} {v:.4f}" for k, v in r.items()
+                                                 if k.startswith(("mse", "psnr"))),
+                    progress=progress)
 

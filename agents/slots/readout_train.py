@@ -9,20 +9,17 @@ output. The learning rate follows a cosine from ``lr`` to 0 over ``steps``.
 from __future__ import annotations
 
 import math
-import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 import torch.nn.functional as F
-from tqdm import tqdm
-
 from agents import checkpoint as ckpt
-from agents.csvlog import CsvLog
 from agents.slotdit.latents import STATE_SCALE, Latents
 from agents.slots.readout import (KIND, ReadoutConfig, StateReadout, choose, match,
                                   save_readout, state_targets)
+from agents.training_loop import Schedule, run_loop
 
 
 def paired(slots_file: str | Path, state_file: str | Path) -> tuple[Latents, Latents]:
@@ -111,59 +108,44 @@ def train_readout(slots_latents: str | Path, state_latents: str | Path, out: str
              "train_frames": int(len(img.slots)), "lr": lr, "batch_size": batch_size,
              "pose_weight": pose_weight, "seed": seed}
     targets = state_targets(st.slots, names)
-    vlog = CsvLog(out / "val.csv", ["step", "wall_s", "train_loss", "block_cm_median",
-                                    "block_cm_mean", "block_cm_p90", "block_within_1cm",
-                                    "effector_cm_median", "effector_cm_mean",
-                                    "centre_guess_cm_mean", "frames"])
-    deadline = None if max_minutes is None else time.monotonic() + 60 * max_minutes
-    bar = tqdm(total=steps, initial=step, desc="train-readout", unit="step",
-               disable=not progress)
-    last: dict[str, Any] = {}
-    validated = -1                  # the step `last` was measured at
-    loss = torch.zeros(())
-    try:
-        while step < steps and (deadline is None or time.monotonic() < deadline):
-            t0 = time.monotonic()
-            for group in opt.param_groups:
-                group["lr"] = lr * 0.5 * (1 + math.cos(math.pi * step / steps))
-            rows = torch.as_tensor(np.random.default_rng([seed, step]).integers(
-                0, len(img.slots), batch_size))
-            tpose, tname = targets[0][rows], targets[1][rows]
-            pose, logits = model(img.slots[rows].float())
-            slot_of = torch.as_tensor(match(pose, logits, tpose, tname, pose_weight))  # (B, K)
-            labels = torch.full(logits.shape[:2], model.none_index, dtype=torch.int64)
-            labels.scatter_(1, slot_of, tname)
-            got = torch.gather(pose, 1, slot_of[..., None].expand(-1, -1, pose.shape[-1]))
-            is_eff = (tname == names.index("effector"))[..., None]
-            pose_err = (got - tpose).abs()
-            pose_err = torch.where(is_eff, pose_err * torch.tensor([1.0, 1.0, 0.0, 0.0]),
-                                   pose_err)            # the effector has no yaw to learn
-            loss = F.cross_entropy(logits.flatten(0, 1), labels.flatten()) + \
-                pose_weight * pose_err.sum(-1).mean()
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            opt.step()
-            step += 1
-            wall += time.monotonic() - t0
-            bar.update(1)
-            if step % val_every == 0 or step == steps:
-                model.eval()
-                last = evaluate(model, vimg, vst)
-                validated = step
-                model.train()
-                vlog.write({"step": step, "wall_s": round(wall, 1),
-                            "train_loss": float(loss.detach()), **last})
-                bar.set_postfix(block_cm=f"{last['block_cm_median']:.2f}")
-                save_readout(out, model, **facts, steps=step, wall_s=round(wall, 1),
-                             validation=last)
-                ckpt.save_train_state(out, {"optimizer": opt.state_dict(), "step": step,
-                                            "wall_s": wall})
-        if validated != step:            # stopped by the deadline between validations
-            model.eval()
-            last = evaluate(model, vimg, vst)
+
+    def train_step(step: int) -> dict[str, float]:
+        for group in opt.param_groups:
+            group["lr"] = lr * 0.5 * (1 + math.cos(math.pi * step / steps))
+        rows = torch.as_tensor(np.random.default_rng([seed, step]).integers(
+            0, len(img.slots), batch_size))
+        tpose, tname = targets[0][rows], targets[1][rows]
+        pose, logits = model(img.slots[rows].float())
+        slot_of = torch.as_tensor(match(pose, logits, tpose, tname, pose_weight))  # (B, K)
+        labels = torch.full(logits.shape[:2], model.none_index, dtype=torch.int64)
+        labels.scatter_(1, slot_of, tname)
+        got = torch.gather(pose, 1, slot_of[..., None].expand(-1, -1, pose.shape[-1]))
+        is_eff = (tname == names.index("effector"))[..., None]
+        pose_err = (got - tpose).abs()
+        pose_err = torch.where(is_eff, pose_err * torch.tensor([1.0, 1.0, 0.0, 0.0]),
+                               pose_err)            # the effector has no yaw to learn
+        loss = F.cross_entropy(logits.flatten(0, 1), labels.flatten()) + \
+            pose_weight * pose_err.sum(-1).mean()
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        return {"loss": float(loss.detach())}
+
+    def validate(step: int) -> dict[str, Any]:
+        model.eval()
+        scores = evaluate(model, vimg, vst)
+        model.train()
+        return scores
+
+    def checkpoint(step: int, wall: float, last: dict[str, Any]) -> None:
         save_readout(out, model, **facts, steps=step, wall_s=round(wall, 1), validation=last)
         ckpt.save_train_state(out, {"optimizer": opt.state_dict(), "step": step, "wall_s": wall})
-    finally:
-        bar.close()
-        vlog.close()
-    return {"step": step, "wall_s": wall, **last}
+
+    return run_loop(out, "train-readout", Schedule(steps, val_every, max_minutes=max_minutes),
+                    train_step, validate, checkpoint, start=(step, wall),
+                    val_fields=["train_loss", "block_cm_median", "block_cm_mean",
+                                "block_cm_p90", "block_within_1cm", "effector_cm_median",
+                                "effector_cm_mean", "centre_guess_cm_mean", "frames"],
+                    describe=lambda s: (f"blocks {s['block_cm_median']:.2f} cm median, "
+                                        f"effector {s['effector_cm_median']:.2f} cm"),
+                    progress=progress)

@@ -13,22 +13,19 @@ from __future__ import annotations
 
 import json
 import math
-import time
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
-from tqdm import tqdm
-
 from agents import checkpoint as ckpt
-from agents.csvlog import CsvLog
 from agents.slots.clips import EpisodeClips
 from agents.slots.config import SlotConfig
 from agents.slots.model import SlotModel
 from agents.slots.pictures import slot_grid, write_png
 from agents.slots.scoring import run_clips, score
+from agents.training_loop import Schedule, run_loop
 
 KIND = "slots"
 FROZEN = ("encoder.backbone",)     # a DINOv2 backbone is loaded from its own folder
@@ -55,14 +52,6 @@ def load_model(folder: str | Path, dinov2: torch.nn.Module | None = None) -> Slo
     model = SlotModel(cfg, dinov2)
     ckpt.load_weights(folder, model, strict_prefixes=FROZEN)
     return model.eval()
-
-
-def _tensorboard(out: Path):
-    try:
-        from torch.utils.tensorboard import SummaryWriter
-    except ImportError:       # tensorboard is optional; the CSV logs are always written
-        return None
-    return SummaryWriter(str(out / "tb"))
 
 
 def validation_picture(model: SlotModel, clips: EpisodeClips, window: tuple[int, int],
@@ -114,19 +103,25 @@ def train_slots(cfg: SlotConfig, data: str | Path, out: str | Path,
              "train_frames": train_clips.num_frames, "train_episodes": len(train_clips.frames)}
     save_model(out, model, **facts, steps=step, wall_s=wall)
     losses = ["loss", "image_loss", "feature_loss", "mask_loss"]
-    log = CsvLog(out / "train.csv", ["step", "wall_s", "lr", *losses])
-    vlog = CsvLog(out / "val.csv", ["step", "wall_s", "fg_ari", "fg_ari_video", "mbo", "miou",
-                                  "psnr", "objects_owned", "clips_all_owned"])
-    tb = _tensorboard(out)
-    last: dict[str, Any] = {}
 
-    def validate() -> dict[str, Any]:
+    def train_step(step: int) -> dict[str, float]:
+        rng = np.random.default_rng([cfg.seed, step])
+        frames, labels = train_clips.batch(
+            train_clips.sample(rng, cfg.batch_size, cfg.clip_length), cfg.clip_length)
+        gen = torch.Generator().manual_seed(cfg.seed * 1_000_003 + step)
+        lr = lr_at(cfg, step)
+        for g in opt.param_groups:
+            g["lr"] = lr
+        result = model(frames, labels if cfg.mask_supervision else None, gen,
+                       preprocessed=True, fixed_order=step < cfg.fixed_order_steps)
+        opt.zero_grad(set_to_none=True)
+        result["loss"].backward()
+        torch.nn.utils.clip_grad_norm_(params, cfg.grad_clip)
+        opt.step()
+        return {"lr": lr, **{k: float(result[k].detach()) for k in losses if k in result}}
+
+    def validate(step: int) -> dict[str, Any]:
         scores = score(model, val, windows, cfg.clip_length, seed=cfg.seed)
-        vlog.write({"step": step, "wall_s": round(wall, 1), **scores})
-        if tb is not None:
-            for k, v in scores.items():
-                if isinstance(v, float):
-                    tb.add_scalar(f"val/{k}", v, step)
         title = (f"step {step}  FG-ARI {scores['fg_ari']:.3f}  mBO {scores['mbo']:.3f}  "
                  f"PSNR {scores['psnr']:.1f} dB  owned {scores['objects_owned']:.2f}  "
                  f"({cfg.method})")
@@ -135,61 +130,19 @@ def train_slots(cfg: SlotConfig, data: str | Path, out: str | Path,
         validation_picture(model, val, windows[0], cfg.clip_length, out / "val_latest.png", title)
         return scores
 
-    def checkpoint() -> None:
+    def checkpoint(step: int, wall: float, last: dict[str, Any]) -> None:
         save_model(out, model, **facts, steps=step, wall_s=round(wall, 1),
                    last_validation=last)
         ckpt.save_train_state(out, {"optimizer": opt.state_dict(), "step": step, "wall_s": wall})
 
-    deadline = None if max_minutes is None else time.monotonic() + 60 * max_minutes
-    bar = tqdm(total=cfg.total_steps, initial=step, desc="train-slots", unit="step",
-               disable=not progress, dynamic_ncols=True)
     model.train()
-    try:
-        while step < cfg.total_steps:
-            if deadline is not None and time.monotonic() > deadline:
-                break
-            t0 = time.monotonic()
-            rng = np.random.default_rng([cfg.seed, step])
-            frames, labels = train_clips.batch(
-                train_clips.sample(rng, cfg.batch_size, cfg.clip_length), cfg.clip_length)
-            gen = torch.Generator().manual_seed(cfg.seed * 1_000_003 + step)
-            lr = lr_at(cfg, step)
-            for g in opt.param_groups:
-                g["lr"] = lr
-            result = model(frames, labels if cfg.mask_supervision else None, gen,
-                           preprocessed=True, fixed_order=step < cfg.fixed_order_steps)
-            opt.zero_grad(set_to_none=True)
-            result["loss"].backward()
-            torch.nn.utils.clip_grad_norm_(params, cfg.grad_clip)
-            opt.step()
-            step += 1
-            wall += time.monotonic() - t0
-            if step % log_every == 0 or step == 1:
-                row = {"step": step, "wall_s": round(wall, 2), "lr": lr,
-                       **{k: float(result[k].detach()) for k in losses if k in result}}
-                log.write(row)
-                if tb is not None:
-                    for k in losses:
-                        if k in result:
-                            tb.add_scalar(f"train/{k}", float(result[k].detach()), step)
-                bar.set_postfix(loss=f"{float(result['loss'].detach()):.4f}")
-            bar.update(1)
-            if step % val_every == 0:
-                t1 = time.monotonic()
-                last = validate()
-                bar.write(f"step {step}: FG-ARI {last['fg_ari']:.3f} (video "
-                          f"{last['fg_ari_video']:.3f}) mBO {last['mbo']:.3f} PSNR "
-                          f"{last['psnr']:.1f} owned {last['objects_owned']:.2f}")
-                wall += time.monotonic() - t1
-            if step % ckpt_every == 0:
-                checkpoint()
-        if step % val_every != 0 or not last:
-            last = validate()
-        checkpoint()
-    finally:
-        bar.close()
-        log.close()
-        vlog.close()
-        if tb is not None:
-            tb.close()
-    return {"step": step, "wall_s": wall, **last}
+    return run_loop(out, "train-slots",
+                    Schedule(cfg.total_steps, val_every, ckpt_every, log_every, max_minutes),
+                    train_step, validate, checkpoint, start=(step, wall),
+                    train_fields=["lr", *losses],
+                    val_fields=["fg_ari", "fg_ari_video", "mbo", "miou", "psnr",
+                                "objects_owned", "clips_all_owned"],
+                    describe=lambda s: (f"FG-ARI {s['fg_ari']:.3f} (video {s['fg_ari_video']:.3f})"
+                                        f" mBO {s['mbo']:.3f} PSNR {s['psnr']:.1f} owned "
+                                        f"{s['objects_owned']:.2f}"),
+                    tensorboard=True, progress=progress)

@@ -36,8 +36,10 @@ def tiny_slot_config() -> SlotConfig:
 
 @pytest.fixture
 def stepping_clock(monkeypatch):
-    """Makes a training module's ``time.monotonic`` a clock that moves 1 s each time it is read,
-    so that ``max_minutes`` stops its loop at a step the test can know."""
+    """Makes ``agents.training_loop``'s ``time.monotonic`` a clock that moves 1 s each time it is
+    read, so that ``max_minutes`` stops a trainer at a step the test can know: the deadline is
+    set at read 0, each step reads it twice and each validation twice (``max_minutes=8 / 60``
+    with ``val_every=2`` stops after step 3)."""
     def install(module) -> None:
         clock = iter(range(10**6))
         monkeypatch.setattr(module, "time", type("Clock", (), {"monotonic": lambda: next(clock)}))

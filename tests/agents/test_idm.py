@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 import torch
 
+from agents import training_loop
 from agents.checkpoint import CheckpointError
 from agents.idm.model import IDMConfig, InverseDynamics
-from agents.idm import train as idm_train
 from agents.idm.train import evaluate, load_idm, train_idm, transitions
 from agents.slotdit.latents import Latents, state_slots
 
@@ -61,10 +61,10 @@ def test_a_deadline_stop_records_the_validation_of_the_weights_it_saves(lt_datas
     lat = state_slots(lt_dataset, progress=False)
     train = lat.split([0, 1, 2, 3, 4]).save(tmp_path / "train.safetensors")
     val = lat.split([5]).save(tmp_path / "val.safetensors")
-    stepping_clock(idm_train)          # the deadline stops it after step 3
+    stepping_clock(training_loop)      # the deadline stops it after step 3
     res = train_idm(train, tmp_path / "idm", IDMConfig(width=32, depth=1, heads=2, mlp=64),
                     steps=50, batch_size=8, lr=1e-3, val_latents=val, val_every=2,
-                    max_minutes=9 / 60, progress=False)
+                    max_minutes=8 / 60, progress=False)
     assert 2 < res["step"] < 50 and res["step"] % 2 == 1, res   # stopped between validations
     meta = json.loads((tmp_path / "idm" / "config.json").read_text())
     assert meta["steps"] == res["step"]
