@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 import torch
+
 from agents import checkpoint as ckpt
 from agents.idm.model import IDMConfig, InverseDynamics
 from agents.slotdit.latents import Latents, latent_files

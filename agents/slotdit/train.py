@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 import torch
+
 from agents import checkpoint as ckpt
 from agents.config import ConfigMixin
 from agents.slotdit.diffusion import Diffusion, DiffusionConfig

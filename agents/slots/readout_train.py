@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 import torch
 import torch.nn.functional as F
+
 from agents import checkpoint as ckpt
 from agents.slotdit.latents import STATE_SCALE, Latents
 from agents.slots.readout import (KIND, ReadoutConfig, StateReadout, choose, match,

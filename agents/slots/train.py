@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 import torch
+
 from agents import checkpoint as ckpt
 from agents.slots.clips import EpisodeClips
 from agents.slots.config import SlotConfig
