@@ -40,7 +40,8 @@ def stepping_clock(monkeypatch):
     read, so that ``max_minutes`` stops a trainer at a step the test can know: the deadline is
     set at read 0, each step reads it twice and each validation twice (``max_minutes=8 / 60``
     with ``val_every=2`` stops after step 3)."""
-    def install(module) -> None:
-        clock = iter(range(10**6))
-        monkeypatch.setattr(module, "time", type("Clock", (), {"monotonic": lambda: next(clock)}))
-    return install
+    from agents import training_loop
+
+    clock = iter(range(10**6))
+    monkeypatch.setattr(training_loop, "time",
+                        type("Clock", (), {"monotonic": lambda: next(clock)}))

@@ -8,7 +8,6 @@ import numpy as np
 import pytest
 import torch
 
-from agents import training_loop
 from agents.checkpoint import CheckpointError
 from agents.idm.model import IDMConfig, InverseDynamics
 from agents.idm.train import evaluate, load_idm, train_idm, transitions
@@ -56,12 +55,12 @@ def test_learns_held_out_actions_better_than_the_mean(lt_dataset, tmp_path):
 
 def test_a_deadline_stop_records_the_validation_of_the_weights_it_saves(lt_dataset, tmp_path,
                                                                        stepping_clock):
-    """``max_minutes`` may stop training between two validations; the checkpoint then records
-    a validation of its own weights, not the last one measured before them."""
+    """``max_minutes`` may stop training between two validations (here, by ``stepping_clock``,
+    after step 3); the checkpoint then records a validation of its own weights, not the last one
+    measured before them."""
     lat = state_slots(lt_dataset, progress=False)
     train = lat.split([0, 1, 2, 3, 4]).save(tmp_path / "train.safetensors")
     val = lat.split([5]).save(tmp_path / "val.safetensors")
-    stepping_clock(training_loop)      # the deadline stops it after step 3
     res = train_idm(train, tmp_path / "idm", IDMConfig(width=32, depth=1, heads=2, mlp=64),
                     steps=50, batch_size=8, lr=1e-3, val_latents=val, val_every=2,
                     max_minutes=8 / 60, progress=False)

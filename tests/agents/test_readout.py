@@ -69,14 +69,12 @@ def test_a_readout_learns_where_objects_are_from_the_slots(fresh):
 
 
 def test_a_deadline_stop_records_the_validation_of_the_weights_it_saves(fresh, stepping_clock):
-    """``max_minutes`` may stop training between two validations; the checkpoint then records
-    a validation of its own weights, not the last one measured before them."""
-    from agents import training_loop
-
+    """``max_minutes`` may stop training between two validations (here, by ``stepping_clock``,
+    after step 3); the checkpoint then records a validation of its own weights, not the last one
+    measured before them."""
     work, img, st = fresh
     train = _save_pair(work, img, st, list(range(12)), "train")
     val = _save_pair(work, img, st, [12, 13, 14, 15], "val")
-    stepping_clock(training_loop)      # the deadline stops it after step 3
     res = train_readout(*train, work / "deadline", *val, steps=50, val_every=2,
                         max_minutes=8 / 60, progress=False)
     assert 2 < res["step"] < 50 and res["step"] % 2 == 1, res   # stopped between validations

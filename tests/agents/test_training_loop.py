@@ -6,7 +6,6 @@ import csv
 import pytest
 import torch
 
-from agents import training_loop
 from agents.training_loop import Schedule, run_loop
 
 
@@ -72,7 +71,6 @@ def test_a_resumed_run_continues_its_steps_wall_clock_and_logs(tmp_path):
 def test_the_deadline_stops_between_validations_and_scores_what_it_saves(tmp_path,
                                                                          stepping_clock):
     fit = _Regression()
-    stepping_clock(training_loop)
     res = run_loop(tmp_path, "fit", Schedule(steps=50, val_every=2, max_minutes=8 / 60),
                    fit.step, fit.validate, fit.checkpoint, val_fields=["error"], progress=False)
     assert res["step"] == 3
