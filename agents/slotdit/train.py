@@ -9,8 +9,9 @@ validation episodes, slot MSE over the first 9 / 19 / 29 generated frames (episo
 for each), and, when the stage-1 model is given, PSNR / SSIM of the decoded frames against the
 decoded true slots and a picture of predicted vs true frames.
 
-Latents are scaled by one scalar (``latent_scale`` = 1 / their standard deviation, stored in
-the checkpoint) so the diffusion sees unit-variance data.
+The diffusion runs on the latents mapped by ``agents.slotdit.latent_norm`` (``latent_norm``
+in the training config): one scalar to unit variance (``scale``, the default) or PCA
+whitening (``whiten``), fitted on the training latents and stored in the checkpoint.
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ import torch
 from agents import checkpoint as ckpt
 from agents.config import ConfigMixin
 from agents.slotdit.diffusion import Diffusion, DiffusionConfig
+from agents.slotdit.latent_norm import LatentNorm
 from agents.slotdit.latents import Latents, latent_files
 from agents.slotdit.model import DiTConfig, SlotDiT
 from agents.slotdit.text import TextEncoder, make_text_encoder
@@ -47,6 +49,8 @@ class TrainConfig(ConfigMixin):
     text_encoder: str = "minilm"
     val_episodes: int = 32
     val_sampling_steps: int = 10     # DDIM steps in validation rollouts (sampling uses 50)
+    latent_norm: str = "scale"       # "scale" or "whiten" (agents.slotdit.latent_norm)
+    latent_gain: float = 1.0         # the map times this (an SNR shift by its square)
     seed: int = 0
 
 
@@ -84,12 +88,12 @@ class TextCache:
 
 @dataclass
 class Predictor:
-    """A trained SlotDiT with what it needs to sample: diffusion, text, latent scale."""
+    """A trained SlotDiT with what it needs to sample: diffusion, text, latent map."""
 
     net: SlotDiT
     diffusion: Diffusion
     text: TextEncoder
-    latent_scale: float
+    norm: LatentNorm
     spec: dict[str, Any]
 
     @torch.no_grad()
@@ -98,16 +102,16 @@ class Predictor:
                 text_cache: TextCache | None = None) -> torch.Tensor:
         """Context latents (B, C, S, D) -> generated latents (B, horizon, S, D)."""
         tok, mask = (text_cache or self.text)(instructions)
-        out = self.diffusion.rollout(self.net, context * self.latent_scale, horizon, tok, mask,
+        out = self.diffusion.rollout(self.net, self.norm.encode(context), horizon, tok, mask,
                                      guidance_scale, generator)
-        return out / self.latent_scale
+        return self.norm.decode(out)
 
 
 def save_predictor(folder: Path, net: SlotDiT, dcfg: DiffusionConfig, text: TextEncoder,
-                   latent_scale: float, spec: dict[str, Any], **facts: Any) -> None:
+                   norm: LatentNorm, spec: dict[str, Any], **facts: Any) -> None:
     ckpt.save_weights(folder, net)
     ckpt.save_config(folder, KIND, asdict(net.cfg), diffusion=asdict(dcfg), text=text.config(),
-                     latent_scale=latent_scale, latents=spec, **facts)
+                     latent_norm=norm.to_dict(), latents=spec, **facts)
 
 
 def load_predictor(folder: str | Path, sampling_steps: int | None = None,
@@ -117,14 +121,14 @@ def load_predictor(folder: str | Path, sampling_steps: int | None = None,
         cfg = DiTConfig.from_dict(meta["config"])
         dcfg = DiffusionConfig(**meta["diffusion"])
         text = make_text_encoder(**meta["text"])
+        norm = LatentNorm.from_config(meta, cfg.slot_dim)
     if sampling_steps is not None:
         dcfg = replace(dcfg, sampling_steps=sampling_steps)
     if guidance is not None:
         dcfg = replace(dcfg, guidance=guidance)
     net = SlotDiT(cfg)
     ckpt.load_weights(folder, net)
-    return Predictor(net.eval(), Diffusion(dcfg), text, float(meta["latent_scale"]),
-                     meta.get("latents", {}))
+    return Predictor(net.eval(), Diffusion(dcfg), text, norm, meta.get("latents", {}))
 
 
 def lr_at(t: TrainConfig, step: int) -> float:
@@ -216,9 +220,11 @@ def train_slotdit(latents: str | Path | list[str | Path], out: str | Path, cfg: 
                   ) -> dict[str, Any]:
     """Train (or resume, from ``out``'s train state) a SlotDiT on cached latents. ``init``
     fine-tunes: a SlotDiT checkpoint of the same architecture and latents whose weights and
-    latent scale the run starts from (a fresh optimiser, step 0). ``latents`` may be several
-    files of one slot model (e.g. oracle episodes and episodes that start after a random
-    prefix), whose windows are drawn together."""
+    latent map the run starts from (a fresh optimiser, step 0; a map of another
+    ``latent_norm`` kind, or any map with a ``latent_gain`` other than 1, is fitted afresh,
+    and the weights only give the network a start).
+    ``latents`` may be several files of one slot model (e.g. oracle episodes and episodes
+    that start after a random prefix), whose windows are drawn together."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     files = latent_files(latents)
@@ -259,9 +265,11 @@ def train_slotdit(latents: str | Path | list[str | Path], out: str | Path, cfg: 
     # the longest validation episodes, so that the long horizons have samples
     val_eps = sorted(sorted(range(val.num_episodes), key=val.length)[-n_val:])
     windows = _windows(train, cfg.window)
-    latent_scale = float(1.0 / train.slots.std().clamp(min=1e-6))
-    if init_meta is not None:                  # the weights were trained at the init's scale
-        latent_scale = float(init_meta["latent_scale"])
+    norm = LatentNorm.fit(train.slots, tcfg.latent_norm, tcfg.latent_gain)
+    if init_meta is not None and tcfg.latent_gain == 1.0:    # the init's map, if of this kind
+        theirs = LatentNorm.from_config(init_meta, d)
+        if theirs.kind == norm.kind:
+            norm = theirs
     cache = TextCache(text, train.instructions + val.instructions)
     torch.manual_seed(tcfg.seed)
     net = SlotDiT(cfg)
@@ -288,7 +296,7 @@ def train_slotdit(latents: str | Path | list[str | Path], out: str | Path, cfg: 
              "val_episodes": n_val, "windows": int(len(windows)), "train": asdict(tcfg),
              "init": init_fact}
     val_pred = Predictor(ema, Diffusion(replace(dcfg, sampling_steps=tcfg.val_sampling_steps)),
-                         text, latent_scale, lat.spec)
+                         text, norm, lat.spec)
     horizons = [f"{m}_{h}" for h in HORIZONS for m in ("mse", "n")]
 
     def train_step(step: int) -> dict[str, float]:
@@ -296,7 +304,8 @@ def train_slotdit(latents: str | Path | list[str | Path], out: str | Path, cfg: 
         pick = windows[rng.integers(0, len(windows), tcfg.batch_size)]
         x0 = torch.stack([train.slots[int(train.offsets[e]) + st:
                                       int(train.offsets[e]) + st + cfg.window]
-                          for e, st in pick]) * latent_scale
+                          for e, st in pick])
+        x0 = norm.encode(x0)
         tok, mask = cache([train.instructions[e] for e, _ in pick])
         null = torch.from_numpy(rng.random(tcfg.batch_size) < tcfg.text_dropout)
         gen = torch.Generator().manual_seed(tcfg.seed * 1_000_003 + step)
@@ -321,7 +330,7 @@ def train_slotdit(latents: str | Path | list[str | Path], out: str | Path, cfg: 
                         f"step {step}: true (top) vs predicted (bottom) frames", cache)
 
     def checkpoint(step: int, wall: float, last: dict[str, Any]) -> None:
-        save_predictor(out, ema, dcfg, text, latent_scale, lat.spec, **facts, steps=step,
+        save_predictor(out, ema, dcfg, text, norm, lat.spec, **facts, steps=step,
                        wall_s=round(wall, 1), last_validation=last)
         ckpt.save_train_state(out, {"net": net.state_dict(), "ema": ema.state_dict(),
                                     "optimizer": opt.state_dict(), "step": step, "wall_s": wall})

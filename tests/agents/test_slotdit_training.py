@@ -156,7 +156,7 @@ def test_fine_tuning_starts_from_the_init_checkpoint(lt_dataset, tmp_path):
     assert all(torch.equal(a[k], b[k]) for k in a)
     assert not all(torch.equal(a[k], c[k]) for k in a)       # a fresh start is another net
     meta_a, meta_b = (json.loads((tmp_path / r / "config.json").read_text()) for r in "ab")
-    assert meta_b["latent_scale"] == meta_a["latent_scale"]
+    assert meta_b["latent_norm"] == meta_a["latent_norm"]
     assert meta_b["init"] == {"folder": str(shipped), "steps": 3,
                               "weights_sha256": weights_digest(shipped), "trained_steps": 3,
                               "training_wall_minutes": meta_b["init"]["training_wall_minutes"]}
