@@ -49,9 +49,8 @@ def directions(lat: Latents, idm) -> dict[str, list[float]]:
     read = sens * motion
     share = {"variance": var / var.sum(), "motion": motion / motion.sum(),
              "idm": read / read.sum()}
-    step = {f"step_in_{k}_units": motion.sqrt() * (n.gain.double() if k == "whiten"
-                                                   else n.gain.double()[0])
-            for k, n in norm.items()}
+    # either map scales direction i by gain[i] (one scalar: the same gain for all)
+    step = {f"step_in_{k}_units": motion.sqrt() * n.gain.double() for k, n in norm.items()}
     return {**{k: v.tolist() for k, v in share.items()}, **{k: v.tolist() for k, v in
                                                              step.items()}}
 

@@ -7,8 +7,11 @@ training latents and stored in the checkpoint (``latent_norm`` in its config).
 - ``whiten``: PCA whitening of the slot vectors (one mean and basis for all slots): each
   principal direction is scaled to unit variance. In the image slot model's latents one
   direction (what kind of object a slot holds) carries 81% of the variance and frame-to-frame
-  motion about 1% of it, so under one scalar the motion the IDM reads is a small signal
-  beside the diffusion's unit noise; whitened, the directions that move get their share.
+  motion about 1% of it, so under one scalar it looked as if the motion the IDM reads were
+  a small signal beside the diffusion's unit noise. Measured, whitening did not help the
+  image DiT: the IDM reads directions that one scalar already scales well, and whitening
+  lifts the ones it does not read (README, *Whitening the latents*;
+  ``bench/latent_directions.py``).
 """
 
 from __future__ import annotations
