@@ -265,11 +265,12 @@ def train_slotdit(latents: str | Path | list[str | Path], out: str | Path, cfg: 
     # the longest validation episodes, so that the long horizons have samples
     val_eps = sorted(sorted(range(val.num_episodes), key=val.length)[-n_val:])
     windows = _windows(train, cfg.window)
-    norm = LatentNorm.fit(train.slots, tcfg.latent_norm, tcfg.latent_gain)
+    norm = None
     if init_meta is not None and tcfg.latent_gain == 1.0:    # the init's map, if of this kind
         theirs = LatentNorm.from_config(init_meta, d)
-        if theirs.kind == norm.kind:
-            norm = theirs
+        norm = theirs if theirs.kind == tcfg.latent_norm else None
+    if norm is None:                           # fitted only where the init's is not taken
+        norm = LatentNorm.fit(train.slots, tcfg.latent_norm, tcfg.latent_gain)
     cache = TextCache(text, train.instructions + val.instructions)
     torch.manual_seed(tcfg.seed)
     net = SlotDiT(cfg)
