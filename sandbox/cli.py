@@ -126,6 +126,9 @@ def build_parser() -> argparse.ArgumentParser:
                           "episodes that start from states the oracle never visits")
     gen.add_argument("--prefix-steps", type=_non_negative_int, default=0,
                      help="the prefix's most steps (with --prefix-agent)")
+    gen.add_argument("--oracle-option", action="append", default=[], metavar="KEY=VALUE",
+                     help="an option of the task's oracle, e.g. speed=original (LanguageTable: "
+                          "the original oracle's speed caps; default speed=fast)")
     gen.add_argument("--no-progress", action="store_true", help="hide the progress bar")
 
     ds = sub.add_parser("dataset", help="inspect a generated dataset")
@@ -161,6 +164,7 @@ def _generate(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
             workers=args.workers, ray=args.ray,
             shard_attempts=args.shard_attempts, max_steps=args.max_steps,
             prefix_agent=args.prefix_agent, prefix_steps=args.prefix_steps,
+            oracle_options=_key_values(args.oracle_option, parser, "generate", "--oracle-option"),
             progress=not args.no_progress,
         )
         info = generate(config)
@@ -201,16 +205,23 @@ def _list() -> int:
     return 0
 
 
+def _key_values(items: Sequence[str], parser: argparse.ArgumentParser, command: str,
+                flag: str) -> tuple[tuple[str, str], ...]:
+    """``KEY=VALUE`` strings as (key, value) pairs; anything else exits with the flag's name."""
+    pairs = []
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            parser.exit(2, f"sandbox {command}: error: {flag} wants KEY=VALUE, got {item!r}\n")
+        pairs.append((key.strip(), value.strip()))
+    return tuple(pairs)
+
+
 def _eval(args: argparse.Namespace, argv: Sequence[str], parser: argparse.ArgumentParser) -> int:
     from sandbox.evaluate import (AgentBuildError, EvalConfig, EvalConfigError, check_config,
                                   evaluate, parse_tasks)
 
-    options = []
-    for item in args.agent_option:
-        key, sep, value = item.partition("=")
-        if not sep or not key.strip():
-            parser.exit(2, f"sandbox eval: error: --agent-option wants KEY=VALUE, got {item!r}\n")
-        options.append((key.strip(), value.strip()))
+    options = _key_values(args.agent_option, parser, "eval", "--agent-option")
     try:
         if args.suite:
             from sandbox.suites import get_suite
@@ -225,7 +236,7 @@ def _eval(args: argparse.Namespace, argv: Sequence[str], parser: argparse.Argume
         tasks=tasks, out=args.out, agent=args.agent, episodes=episodes,
         seed=args.seed, workers=args.workers, max_steps=args.max_steps,
         image_size=args.image_size, framing=args.framing, video=not args.no_video,
-        caption=args.caption, progress=not args.no_progress, agent_options=tuple(options), suite=args.suite,
+        caption=args.caption, progress=not args.no_progress, agent_options=options, suite=args.suite,
         argv=tuple(argv),
     )
     try:

@@ -49,6 +49,8 @@ class TaskSpec:
     episode_seed: Callable[[int, int], int] | None = None
     """``f(base_seed, episode) -> seed`` for tasks with their own seed scheme (CLIPort's
     train-even / val-odd / test-odd+10000); None uses the evaluator's hashed seeds."""
+    oracle_options: tuple[str, ...] = ()
+    """The keyword options ``make_oracle`` takes (``--agent-option`` / ``--oracle-option``)."""
 
 
 class UnknownNameError(KeyError):
@@ -101,9 +103,12 @@ def make_agent(name: str, task: TaskSpec, env: "gym.Env", seed: int,
     if name == "oracle":
         if task.make_oracle is None:
             raise UnknownNameError(f"task {task.name!r} has no scripted oracle")
-        if options:
-            raise ValueError(f"the oracle takes no options, got {sorted(options)}")
-        return task.make_oracle(env, seed)
+        unknown = sorted(set(options or {}) - set(task.oracle_options))
+        if unknown:
+            valid = ", ".join(task.oracle_options) or "none"
+            raise ValueError(f"the oracle of {task.name!r} does not take {unknown}; its options: "
+                             f"{valid}")
+        return task.make_oracle(env, seed, **(options or {}))
     table = agents()
     if name not in table:
         raise UnknownNameError(f"unknown agent {name!r}; valid agents: {', '.join(agent_names())}")

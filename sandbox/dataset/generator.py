@@ -49,6 +49,7 @@ class GenerateConfig:
     shard_attempts: int = 25
     max_steps: int = 200
     agent: str = "oracle"
+    oracle_options: tuple[tuple[str, str], ...] = ()  # e.g. (("speed", "original"),)
     prefix_agent: str | None = None  # acts 1..prefix_steps unrecorded steps before ``agent``
     prefix_steps: int = 0
     ray: str | None = None
@@ -140,7 +141,7 @@ def run_shard(cfg: GenerateConfig, task: str, shard: int) -> dict[str, Any]:
     try:
         for attempt in range(shard * cfg.shard_attempts, (shard + 1) * cfg.shard_attempts):
             seed = attempt_seed(cfg, task, attempt)
-            agent = make_agent(cfg.agent, spec, env, seed)
+            agent = make_agent(cfg.agent, spec, env, seed, dict(cfg.oracle_options))
             prefix, steps = None, 0
             if cfg.prefix_agent is not None:
                 prefix = make_agent(cfg.prefix_agent, spec, env, seed)
@@ -202,6 +203,8 @@ def generate(cfg: GenerateConfig) -> dict[str, Any]:
         raise UnknownNameError(f"unknown prefix agent {cfg.prefix_agent!r}; valid agents: "
                                f"{', '.join(agent_names())}")
     _prefix_view(cfg, task)              # a prefix agent that sees other frames: say so now
+    if cfg.oracle_options:               # a bad option or value: say so before any shard runs
+        make_agent(cfg.agent, get_task(task), _env_for(cfg, task), 0, dict(cfg.oracle_options))
     root = Path(cfg.out)
     root.mkdir(parents=True, exist_ok=True)
     config_path = root / "generate.json"
@@ -214,6 +217,7 @@ def generate(cfg: GenerateConfig) -> dict[str, Any]:
         previous.setdefault("framing", LEGACY_FRAMING)
         previous.setdefault("prefix_agent", None)
         previous.setdefault("prefix_steps", 0)
+        previous.setdefault("oracle_options", [])
         if previous != settings:
             raise ValueError(f"{root} holds a dataset generated with other settings: {previous}; "
                              f"use another --out or the same settings ({settings})")
@@ -258,6 +262,7 @@ def generate(cfg: GenerateConfig) -> dict[str, Any]:
     finalize(root, order, fps=env.unwrapped.video_fps, robot_type=getattr(getattr(env.unwrapped.task, "robot", None), "name", "unknown"),
                     max_episodes=cfg.episodes, extra_info={
                         "sandbox": {"task": task, "split": cfg.split, "agent": cfg.agent,
+                                    "oracle_options": dict(cfg.oracle_options),
                                     "prefix_agent": cfg.prefix_agent,
                                     "prefix_steps": cfg.prefix_steps,
                                     "base_seed": cfg.seed, "image_size": list(cfg.image_size),

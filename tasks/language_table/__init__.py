@@ -44,10 +44,10 @@ def _make_env(blocks: str, family: str, split: str, **kwargs):
     return make_env(blocks=blocks, task=family, split=split, **kwargs)
 
 
-def _make_oracle(env, seed: int):
+def _make_oracle(env, seed: int, speed: str = "fast"):
     from tasks.language_table.oracle import PushOracle
 
-    return PushOracle(env, seed=seed)
+    return PushOracle(env, seed=seed, speed=speed)
 
 
 def task_specs() -> list[TaskSpec]:
@@ -63,7 +63,7 @@ def task_specs() -> list[TaskSpec]:
                 specs.append(TaskSpec(
                     name=name,
                     make_env=partial(_make_env, blocks, family, split),
-                    make_oracle=_make_oracle,
+                    make_oracle=_make_oracle, oracle_options=("speed",),
                     description=f"LanguageTable {scenes}: {FAMILY_TITLES[family]}"
                                 + (f" [{', '.join(where)}]" if where else ""),
                     tags=tags,

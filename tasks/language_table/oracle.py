@@ -13,10 +13,18 @@ Each step it re-plans from the privileged board state, like the original's
    that goes around every block.
 For separate_blocks it picks the push direction nearest "away from the group" whose
 staging point is free. Actions are deltas on the effector target, as the env expects.
+
+Speed (``speed``): ``fast``, the default, travels at 0.05 a step and pushes at up to 0.03,
+slowing within 6 cm of the goal (Block-4 b2b: 18 steps an episode); ``original`` keeps the
+original oracle's caps (``push_oracle_rrt_slowdown.py``): 0.03 a step in free space, 0.035
+otherwise, and, outside free space, the cap times its slowdown table on the block's distance to
+its current subgoal. The original's block subgoals are RRT* nodes about one RRT step (0.05)
+apart, so here that distance is the distance to the goal capped at 0.05.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -43,6 +51,30 @@ B2B_STALL_STEPS = 15
 B2BR_OVERSHOOT_M = 0.02
 
 
+@dataclass(frozen=True)
+class Speed:
+    """Per-step (10 Hz) caps of one speed profile; see the module doc."""
+
+    free: float                 # travel to the staging point
+    push: float                 # the cap while pushing, before slowing near the goal
+    original_slowdown: bool     # the original's table (else 0.5 x distance, >= MIN_PUSH_SPEED_M)
+
+
+SPEEDS = {"fast": Speed(free=FREE_SPEED_M, push=PUSH_SPEED_M, original_slowdown=False),
+          "original": Speed(free=0.03, push=0.035, original_slowdown=True)}
+# The original's ``_maybe_slowdown``: below each distance, the cap times its factor.
+ORIGINAL_SLOWDOWN = ((0.02, 0.2), (0.04, 0.3), (0.06, 0.4), (0.08, 0.5), (0.1, 0.6))
+ORIGINAL_SUBGOAL_SPACING_M = 0.05
+
+
+def push_speed(speed: Speed, remaining: float) -> float:
+    """The push cap with the block ``remaining`` from its goal."""
+    if not speed.original_slowdown:
+        return float(np.clip(0.5 * remaining, MIN_PUSH_SPEED_M, speed.push))
+    dist = min(remaining, ORIGINAL_SUBGOAL_SPACING_M)
+    return speed.push * next((f for d, f in ORIGINAL_SLOWDOWN if dist < d), 1.0)
+
+
 def clamp_reachable(xy: np.ndarray) -> np.ndarray:
     return np.array([
         np.clip(xy[0], board.X_MIN + REACH_MARGIN_M, board.X_MAX - REACH_MARGIN_M),
@@ -67,10 +99,13 @@ def bounding_radius(block: str) -> float:
 class PushOracle:
     """Scripted expert: ``act(obs)`` returns the next 2-D effector-target delta."""
 
-    def __init__(self, env, seed: int = 0) -> None:
+    def __init__(self, env, seed: int = 0, speed: str = "fast") -> None:
+        if speed not in SPEEDS:
+            raise ValueError(f"oracle speed must be one of {', '.join(SPEEDS)}, got {speed!r}")
         self.env = env.unwrapped
         self.task = self.env.task
         self.seed = seed
+        self.speed = SPEEDS[speed]
         self.planner = GridPlanner((board.X_MIN, board.X_MAX), (board.Y_MIN, board.Y_MAX))
         self.reset({}, {})
 
@@ -172,7 +207,7 @@ class PushOracle:
             approach = block_xy + unit(state.effector_target_xy - block_xy) * 0.02
             others = [c for c in self._effector_obstacles(state, set())
                       if np.linalg.norm(c[0] - block_xy) > 1e-6]
-            return self._move_to(state, approach, others, FREE_SPEED_M).astype(np.float32)
+            return self._move_to(state, approach, others, self.speed.free).astype(np.float32)
 
         block = goal.block
         p, yaw = state.xy(block), state.block_yaw[block]
@@ -195,11 +230,11 @@ class PushOracle:
         behind = -(reach + STAGING_GAP_M + 0.012) < along < -(reach - 0.012)
         if behind and lateral < 0.012:
             remaining = float(np.linalg.norm(goal_xy - p))
-            speed = float(np.clip(0.5 * remaining, MIN_PUSH_SPEED_M, PUSH_SPEED_M))
+            speed = push_speed(self.speed, remaining)
             step = contact + d * speed - state.effector_target_xy
             n = float(np.linalg.norm(step))
             limit = speed + 0.01  # never lunge into the block faster than the push itself
             return (step if n <= limit else step / n * limit).astype(np.float32)
         staging = p - d * (reach + STAGING_GAP_M)
         obstacles = self._effector_obstacles(state, protected)
-        return self._move_to(state, staging, obstacles, FREE_SPEED_M).astype(np.float32)
+        return self._move_to(state, staging, obstacles, self.speed.free).astype(np.float32)

@@ -100,6 +100,22 @@ def test_other_settings_into_the_same_folder_are_refused(clean_run):
     assert proc.returncode == 2 and "other settings" in err
 
 
+def test_an_oracle_option_is_recorded_and_checked_before_any_shard(tmp_path):
+    root = tmp_path / "original"
+    proc = _cli(*_args(root, 2, "--oracle-option", "speed=original"), cwd=tmp_path)
+    out, err = proc.communicate(timeout=600)
+    assert proc.returncode == 0, err[-2000:]
+    info = json.loads((root / "meta" / "info.json").read_text())["sandbox"]["sandbox"]
+    assert info["oracle_options"] == {"speed": "original"}
+    actions = np.concatenate([SandboxDataset(root).table(e)["action"] for e in range(2)])
+    assert np.linalg.norm(np.stack(actions), axis=1).max() <= 0.03 + 1e-6
+    proc = _cli(*_args(root, 2), cwd=tmp_path)          # the default speed into that folder
+    assert proc.wait(timeout=120) == 2 and "other settings" in proc.stderr.read()
+    proc = _cli(*_args(tmp_path / "bad", 2, "--oracle-option", "speed=slow"), cwd=tmp_path)
+    assert proc.wait(timeout=120) == 2 and "one of fast, original" in proc.stderr.read()
+    assert not (tmp_path / "bad").exists()
+
+
 def test_cliport_generation_records_the_primitive_frames(tmp_path):
     info = generate(GenerateConfig(task="cliport-seen", out=tmp_path / "cp", episodes=2,
                                    image_size=(48, 48), shard_attempts=2, progress=False))

@@ -83,3 +83,38 @@ def test_grid_planner_finds_the_gap_in_a_wall():
         if np.linalg.norm(pos - goal) < 1e-6:
             break
     assert np.linalg.norm(pos - goal) < 1e-6
+
+
+def test_original_speed_keeps_the_original_caps_and_still_solves():
+    """``speed="original"``: no step beyond the original's 0.03 (free space) / 0.035 x its
+    slowdown, where the default travels at up to 0.05; both solve the same seeds."""
+    env = make_env("block4", "b2b", image_size=None)
+    sizes = {}
+    for speed in ("fast", "original"):
+        norms, solved = [], 0
+        for seed in range(4):
+            oracle = PushOracle(env, speed=speed)
+            obs, info = env.reset(seed=seed)
+            oracle.reset(obs, info)
+            for _ in range(200):
+                a = oracle.act(obs)
+                norms.append(float(np.linalg.norm(a)))
+                obs, _, terminated, truncated, info = env.step(a)
+                if terminated or truncated:
+                    break
+            solved += info["success"]
+        assert solved >= 3, (speed, solved)
+        sizes[speed] = max(norms)
+    assert sizes["original"] <= 0.03 + 1e-6 < sizes["fast"], sizes
+    with pytest.raises(ValueError, match="one of fast, original"):
+        PushOracle(env, speed="slow")
+
+
+def test_original_slowdown_table():
+    from tasks.language_table.oracle import SPEEDS, push_speed
+
+    original = SPEEDS["original"]
+    assert push_speed(original, 0.5) == pytest.approx(0.035 * 0.4)   # a subgoal 0.05 ahead
+    assert push_speed(original, 0.03) == pytest.approx(0.035 * 0.3)
+    assert push_speed(original, 0.01) == pytest.approx(0.035 * 0.2)
+    assert push_speed(SPEEDS["fast"], 0.5) == pytest.approx(0.03)

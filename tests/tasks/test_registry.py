@@ -101,3 +101,14 @@ def test_a_cliport_replica_reset_with_the_seed_reproduces_the_episode():
     b, *_ = shadow.step(action)
     assert all(np.array_equal(a["state"][k]["position"], b["state"][k]["position"])
                for k in a["state"])
+
+
+def test_oracle_options_are_checked_against_the_task():
+    lt = registry.get_task("lt-block4-b2b")
+    env = lt.make_env(image_size=None)
+    assert registry.make_agent("oracle", lt, env, 0, {"speed": "original"}).speed.free == 0.03
+    with pytest.raises(ValueError, match="does not take \\['pace'\\]; its options: speed"):
+        registry.make_agent("oracle", lt, env, 0, {"pace": "slow"})
+    cp = registry.get_task("cliport-seen-train")
+    with pytest.raises(ValueError, match="its options: none"):
+        registry.make_agent("oracle", cp, cp.make_env(image_size=None), 0, {"speed": "original"})
