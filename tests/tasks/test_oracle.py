@@ -8,12 +8,16 @@ from tasks.language_table.oracle import PushOracle
 from tasks.language_table.path_planning import GridPlanner, next_waypoint, segment_distance
 
 
-def _episode(env, oracle, seed):
-    """One oracle episode to termination; the final info."""
+def _episode(env, oracle, seed, actions=None):
+    """One oracle episode to termination; the final info (its actions appended to
+    ``actions`` when given)."""
     obs, info = env.reset(seed=seed)
     oracle.reset(obs, info)
     for _ in range(200):
-        obs, _, terminated, truncated, info = env.step(oracle.act(obs))
+        action = oracle.act(obs)
+        if actions is not None:
+            actions.append(action)
+        obs, _, terminated, truncated, info = env.step(action)
         if terminated or truncated:
             break
     return info
@@ -91,20 +95,11 @@ def test_original_speed_keeps_the_original_caps_and_still_solves():
     env = make_env("block4", "b2b", image_size=None)
     sizes = {}
     for speed in ("fast", "original"):
-        norms, solved = [], 0
-        for seed in range(4):
-            oracle = PushOracle(env, speed=speed)
-            obs, info = env.reset(seed=seed)
-            oracle.reset(obs, info)
-            for _ in range(200):
-                a = oracle.act(obs)
-                norms.append(float(np.linalg.norm(a)))
-                obs, _, terminated, truncated, info = env.step(a)
-                if terminated or truncated:
-                    break
-            solved += info["success"]
+        actions = []
+        solved = sum(_episode(env, PushOracle(env, speed=speed), seed, actions)["success"]
+                     for seed in range(4))
         assert solved >= 3, (speed, solved)
-        sizes[speed] = max(norms)
+        sizes[speed] = float(np.linalg.norm(actions, axis=1).max())
     assert sizes["original"] <= 0.03 + 1e-6 < sizes["fast"], sizes
     with pytest.raises(ValueError, match="one of fast, original"):
         PushOracle(env, speed="slow")
