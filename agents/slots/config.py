@@ -53,7 +53,8 @@ class SlotConfig(ConfigMixin):
     mask_supervision: bool = False
     mask_loss_weight: float = 1.0
     mask_supervise_attention: bool = True  # also tie Slot Attention's weights (every iteration)
-    fixed_order_steps: int = 0             # warm-up steps with a fixed object-to-slot order
+    fixed_order_steps: int = 0             # warm-up steps with ``warmup_order`` for the slots
+    warmup_order: str = "label"            # "label" (v -> slot v) or "centre" (nearest centre)
     centre_loss_weight: float = 0.0        # pull a relative decoder's centres to the objects
     # -- training ------------------------------------------------------------------------------
     clip_length: int = 3
@@ -90,6 +91,11 @@ class SlotConfig(ConfigMixin):
         if self.fixed_order_steps and self.slot_init != "per-slot":
             raise ValueError("a fixed object-to-slot order needs slot_init='per-slot' (shared "
                              "initial slots are exchangeable)")
+        if self.warmup_order not in ("label", "centre"):
+            raise ValueError(f"unknown warmup_order {self.warmup_order!r}; valid: label, centre")
+        if self.warmup_order == "centre" and self.decoder_pos != "relative":
+            raise ValueError("warmup_order='centre' needs decoder_pos='relative' (its slots' "
+                             "centres are what the objects are matched to)")
 
     @property
     def method(self) -> str:

@@ -7,10 +7,14 @@ KL divergence, per location of the encoder grid, from the ground-truth class dis
 area fraction of each object in the cell) to the slots' masks grouped that way, plus a soft Dice
 term per object (small blocks weigh as much as the board): zero exactly when the grouped masks
 equal the targets, positive otherwise. Applied to the decoder's alpha masks and
-optionally to Slot Attention's weights (every iteration), with the same matching. A fixed
-object-to-slot order (label v -> slot v) can replace the matching for a warm-up: with per-slot
-learned initial slots it gives every slot a consistent target from the first step, where random
-matchings of still-identical slots first teach the model to output uniform masks.
+optionally to Slot Attention's weights (every iteration), with the same matching. For a
+warm-up, with per-slot learned initial slots, another order can replace the matching: the fixed
+order label v -> slot v (``order="label"``), which gives every slot a consistent target from the
+first step where random matchings of still-identical slots first teach the model to output
+uniform masks; or the Hungarian matching of a slot-relative decoder's centres to the objects'
+centroids (``order="centre"``), for scenes whose labels mean nothing fixed (CLIPort numbers its
+objects in the order they were placed, with colours drawn per episode): each slot is given the
+object nearest to where it already looks.
 """
 
 from __future__ import annotations
@@ -87,6 +91,36 @@ def fixed_slots(classes: list[list[int]], num_slots: int) -> list[np.ndarray]:
     return out
 
 
+def centre_slots(centres: torch.Tensor, labels: torch.Tensor, classes: list[list[int]],
+                 num_slots: int) -> list[np.ndarray]:
+    """Hungarian matching per clip on the squared distance, summed over the frames where the
+    object is visible, from each slot's decoder centre (B, T, S, 2) to each object's centroid;
+    the last slot is kept for the robot (as in ``fixed_slots``), so the objects' slots compete
+    only among slots 0..S-2."""
+    cent, seen = object_centroids(labels, classes)
+    with torch.no_grad():
+        c = centres.detach().cpu()
+        d = ((c[:, :, :, None] - cent[:, :, None]) ** 2).sum(-1)       # (B, T, S, K-1)
+        cost = (d * seen[:, :, None].float()).sum(1).numpy()            # (B, S, K-1)
+    out = []
+    for i, cls in enumerate(classes):
+        assign = np.empty(len(cls), dtype=int)
+        objects = [j for j, v in enumerate(cls) if v != ROBOT_LABEL]
+        if len(objects) + 2 > num_slots:
+            raise ValueError(f"{len(objects)} objects and the robot need at least "
+                             f"{len(objects) + 2} slots (one left for the background); the "
+                             f"model has {num_slots}")
+        assign[[j for j, v in enumerate(cls) if v == ROBOT_LABEL]] = num_slots - 1
+        if objects:
+            rows, cols = linear_sum_assignment(cost[i][: num_slots - 1, objects].T)
+            assign[np.array(objects)[rows]] = cols
+        out.append(assign)
+    return out
+
+
+ORDERS = ("matched", "label", "centre")
+
+
 def grouped(pred: torch.Tensor, assign: list[np.ndarray], k: int) -> torch.Tensor:
     """(B, T, S, L) slot distributions -> (B, T, K, L): matched slots per object, the sum of
     the other slots as background."""
@@ -159,11 +193,12 @@ def centre_loss(centres: torch.Tensor, labels: torch.Tensor, classes: list[list[
 
 def mask_supervision_loss(masks: torch.Tensor, labels: torch.Tensor, grid: tuple[int, int],
                           attention: list[torch.Tensor] | torch.Tensor | None, num_slots: int,
-                          fixed_order: bool = False, centres: torch.Tensor | None = None,
+                          order: str = "matched", centres: torch.Tensor | None = None,
                           centre_weight: float = 0.0) -> torch.Tensor:
     """``masks`` (B, T, S, L) decoder masks, ``labels`` (B, T, H, W) at the model's image size,
     ``attention`` (B, T, S, L) Slot Attention weights (or a list of them, e.g. one per
-    iteration) or None; ``fixed_order`` uses ``fixed_slots`` instead of Hungarian matching;
+    iteration) or None; ``order`` is one of ``ORDERS``: "matched" (the Hungarian matching on the
+    masks), "label" (``fixed_slots``) or "centre" (``centre_slots``, which needs ``centres``);
     ``centres`` (B, T, S, 2), a slot-relative decoder's centres, are pulled to their matched
     objects' centroids with ``centre_weight``."""
     classes = clip_classes(labels)
@@ -173,8 +208,16 @@ def mask_supervision_loss(masks: torch.Tensor, labels: torch.Tensor, grid: tuple
     elif isinstance(attention, torch.Tensor):
         attention = [attention]
     preds = [masks, *attention]
-    assign = fixed_slots(classes, num_slots) if fixed_order else \
-        match_slots(preds, targets, classes, num_slots)
+    if order == "label":
+        assign = fixed_slots(classes, num_slots)
+    elif order == "centre":
+        if centres is None:
+            raise ValueError("order='centre' needs the slot centres of a relative decoder")
+        assign = centre_slots(centres, labels, classes, num_slots)
+    elif order == "matched":
+        assign = match_slots(preds, targets, classes, num_slots)
+    else:
+        raise ValueError(f"unknown slot order {order!r}; valid: {', '.join(ORDERS)}")
     k = targets.shape[2]
     total = targets.new_zeros(())
     for p in preds:

@@ -431,7 +431,7 @@ class SlotModel(nn.Module):
     # -- training ------------------------------------------------------------------------------
     def forward(self, frames: torch.Tensor, labels: torch.Tensor | None = None,
                 generator: torch.Generator | None = None, preprocessed: bool = False,
-                fixed_order: bool = False) -> dict[str, torch.Tensor]:
+                order: str = "matched") -> dict[str, torch.Tensor]:
         """Loss on a clip of uint8 frames (B, T, 3, H, W); ``labels`` (B, T, H, W) ground-truth
         object labels are used only with ``mask_supervision`` (never by ``encode``). With
         ``preprocessed`` both are already at the model's input size."""
@@ -455,7 +455,7 @@ class SlotModel(nn.Module):
                 preprocess_labels(cfg, labels.flatten(0, 1)).unflatten(0, (b, t))
             out["mask_loss"] = mask_supervision_loss(
                 masks.flatten(-2), lab, self.grid,
-                attn if cfg.mask_supervise_attention else None, cfg.num_slots, fixed_order,
+                attn if cfg.mask_supervise_attention else None, cfg.num_slots, order,
                 self.decoder.centres(slots) if cfg.decoder_pos == "relative" else None,
                 cfg.centre_loss_weight)
             loss = loss + cfg.mask_loss_weight * out["mask_loss"]

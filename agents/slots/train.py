@@ -114,7 +114,8 @@ def train_slots(cfg: SlotConfig, data: str | Path, out: str | Path,
         for g in opt.param_groups:
             g["lr"] = lr
         result = model(frames, labels if cfg.mask_supervision else None, gen,
-                       preprocessed=True, fixed_order=step < cfg.fixed_order_steps)
+                       preprocessed=True,
+                       order=cfg.warmup_order if step < cfg.fixed_order_steps else "matched")
         opt.zero_grad(set_to_none=True)
         result["loss"].backward()
         torch.nn.utils.clip_grad_norm_(params, cfg.grad_clip)

@@ -5,8 +5,9 @@ import numpy as np
 import pytest
 import torch
 
-from agents.slots.mask_loss import (class_targets, clip_classes, dice_to_targets, fixed_slots,
-                                    grouped, kl_to_targets, mask_supervision_loss, match_slots)
+from agents.slots.mask_loss import (centre_slots, class_targets, clip_classes, dice_to_targets,
+                                    fixed_slots, grouped, kl_to_targets, mask_supervision_loss,
+                                    match_slots)
 from agents.slots.model import SlotModel
 from sandbox.render import ROBOT_LABEL
 
@@ -117,15 +118,35 @@ def test_fixed_order_puts_label_v_in_slot_v_and_the_robot_last():
     labels = _labels()
     assert fixed_slots(clip_classes(labels), 6)[0].tolist() == [1, 2, 5]
     perfect = _perfect_masks(labels, {0: 0, 1: 1, 2: 2, ROBOT_LABEL: 5}, 6)
-    assert float(mask_supervision_loss(perfect, labels, (8, 10), None, 6, fixed_order=True)) \
+    assert float(mask_supervision_loss(perfect, labels, (8, 10), None, 6, order="label")) \
         == pytest.approx(0.0, abs=1e-6)
     swapped = _perfect_masks(labels, {0: 0, 1: 2, 2: 1, ROBOT_LABEL: 5}, 6)
     # Hungarian forgives a permutation, the fixed order does not
     assert float(mask_supervision_loss(swapped, labels, (8, 10), None, 6)) == \
         pytest.approx(0.0, abs=1e-6)
-    assert float(mask_supervision_loss(swapped, labels, (8, 10), None, 6, fixed_order=True)) > 1
+    assert float(mask_supervision_loss(swapped, labels, (8, 10), None, 6, order="label")) > 1
     with pytest.raises(ValueError, match="labels below 2"):
         fixed_slots(clip_classes(labels), 3)
+
+
+def test_centre_order_gives_each_object_the_slot_whose_centre_is_nearest():
+    labels = _labels()                        # object 1 at (0.19, 0.15), object 2 at (0.75, 0.7)
+    centres = torch.zeros(1, 3, 6, 2)
+    centres[..., :] = torch.tensor([0.5, 0.5])
+    centres[0, :, 3] = torch.tensor([0.8, 0.7])       # slot 3 looks where object 2 is
+    centres[0, :, 1] = torch.tensor([0.1, 0.1])       # slot 1 near object 1
+    centres[0, :, 5] = torch.tensor([0.75, 0.7])      # the robot's slot is never an object's
+    assert centre_slots(centres, labels, clip_classes(labels), 6)[0].tolist() == [1, 3, 5]
+    right = _perfect_masks(labels, {0: 0, 1: 1, 2: 3, ROBOT_LABEL: 5}, 6)
+    wrong = _perfect_masks(labels, {0: 0, 1: 3, 2: 1, ROBOT_LABEL: 5}, 6)
+    loss = lambda m: float(mask_supervision_loss(m, labels, (8, 10), None, 6, "centre", centres))
+    assert loss(right) == pytest.approx(0.0, abs=1e-6) and loss(wrong) > 1
+    with pytest.raises(ValueError, match="needs the slot centres"):
+        mask_supervision_loss(right, labels, (8, 10), None, 6, "centre")
+    with pytest.raises(ValueError, match="valid: matched, label, centre"):
+        mask_supervision_loss(right, labels, (8, 10), None, 6, "nearest")
+    with pytest.raises(ValueError, match="at least 4 slots"):
+        centre_slots(centres[:, :, :3], labels, clip_classes(labels), 3)
 
 
 def test_dice_weighs_a_small_object_like_a_large_one():

@@ -143,6 +143,10 @@ def test_config_validation_and_presets():
         SlotConfig.from_dict({"slots": 3})
     with pytest.raises(ValueError, match="per-slot"):
         SlotConfig(fixed_order_steps=10)
+    with pytest.raises(ValueError, match="valid: label, centre"):
+        SlotConfig(warmup_order="nearest")
+    with pytest.raises(ValueError, match="decoder_pos='relative'"):
+        SlotConfig(warmup_order="centre", decoder_pos="learned")
     assert PRESETS["cpu"].slot_init == "per-slot" and PRESETS["paper"].slot_init == "shared"
     assert PRESETS["cpu-unsupervised"].slot_init == "shared"
 
