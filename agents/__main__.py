@@ -84,7 +84,7 @@ def main(argv: list[str] | None = None) -> int:
     p = sub.add_parser("train-slots", help="train the stage-1 slot model (resumable)")
     p.add_argument("--data", required=True, help="training dataset folder (sandbox generate)")
     p.add_argument("--val-data", help="validation dataset (default: hold out 10%% of --data)")
-    p.add_argument("--preset", default="cpu", help="cpu, cpu-wide, cpu-unsupervised, paper, paper-cliport")
+    p.add_argument("--preset", default="cpu", help="cpu, cpu-wide, cpu-cliport, cpu-unsupervised, paper, paper-cliport")
     p.add_argument("--out", required=True, help="run folder: checkpoint, logs, pictures")
     p.add_argument("--steps", type=int, help="total steps (default: the preset's)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",

@@ -86,26 +86,31 @@ def resolve(agent: str, family: str, root: Path | None = None) -> dict[str, Path
     return folders
 
 
-def image_size(folder: Path) -> tuple[int, int] | None:
-    """The frame size of the data a slot checkpoint was trained on (from its manifest)."""
-    size = read_manifest(folder).get("image_size")
-    return None if size is None else (int(size[0]), int(size[1]))
-
-
-def framing(folder: Path) -> str:
-    """How the frames a slot checkpoint was trained on were framed (``sandbox.render``): from
-    its manifest, else (a run folder) from its training data; ``crop`` for either from before
-    framing was recorded."""
+def _trained_on(folder: Path) -> dict[str, Any]:
+    """What a slot checkpoint was trained on: its manifest, else (a run folder, not shipped)
+    its training data's ``generate.json``."""
     from agents.ship import data_source
-    from sandbox.render import LEGACY_FRAMING
 
     folder = Path(folder)
     manifest = read_manifest(folder)
     if manifest:
-        return manifest.get("framing") or LEGACY_FRAMING
+        return manifest
     config = folder / "config.json"
-    meta = json.loads(config.read_text()) if config.is_file() else {}
-    return data_source(meta).get("framing") or LEGACY_FRAMING
+    return data_source(json.loads(config.read_text()) if config.is_file() else {})
+
+
+def image_size(folder: Path) -> tuple[int, int] | None:
+    """The frame size of the data a slot checkpoint was trained on."""
+    size = _trained_on(folder).get("image_size")
+    return None if size is None else (int(size[0]), int(size[1]))
+
+
+def framing(folder: Path) -> str:
+    """How the frames a slot checkpoint was trained on were framed (``sandbox.render``);
+    ``crop`` for those from before framing was recorded."""
+    from sandbox.render import LEGACY_FRAMING
+
+    return _trained_on(folder).get("framing") or LEGACY_FRAMING
 
 
 def check_framing(slot_checkpoint: str | Path, data: SandboxDataset) -> None:

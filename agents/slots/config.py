@@ -117,6 +117,15 @@ PRESETS: dict[str, SlotConfig] = {
     "cpu-wide": SlotConfig(preset="cpu-wide", crop=LT_CROP, image_size=(64, 112),
                            mask_supervision=True, slot_init="per-slot", fixed_order_steps=1000,
                            decoder_pos="relative", centre_loss_weight=10.0),
+    # CLIPort put-block-in-bowl at 224x224: rows from 0.42 hold the board (and a block carried
+    # above it); up to 12 objects and the robot need 14 slots. Its labels number the objects in
+    # the order they were placed (colours drawn per episode), so the warm-up matches objects
+    # to the nearest slot centres instead of label v -> slot v (which bound nothing here).
+    "cpu-cliport": SlotConfig(preset="cpu-cliport", crop=(0.42, 1.0, 0.0, 1.0),
+                              image_size=(64, 112), num_slots=14, clip_length=2,
+                              mask_supervision=True, slot_init="per-slot",
+                              fixed_order_steps=1000, warmup_order="centre",
+                              decoder_pos="relative", centre_loss_weight=10.0),
     "cpu-unsupervised": SlotConfig(preset="cpu-unsupervised", crop=LT_CROP,
                                    mask_supervision=False),
     "paper": SlotConfig(

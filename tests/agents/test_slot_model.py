@@ -133,6 +133,7 @@ def test_config_validation_and_presets():
     assert not PRESETS["paper"].mask_supervision and PRESETS["cpu"].mask_supervision
     assert PRESETS["paper-cliport"].num_slots == 10
     assert PRESETS["paper-cliport"].image_size == (336, 336)
+    assert PRESETS["cpu-cliport"].warmup_order == "centre" and PRESETS["cpu-cliport"].num_slots == 14
     with pytest.raises(ValueError, match="valid: cpu"):
         preset("huge")
     with pytest.raises(ValueError, match="crop"):

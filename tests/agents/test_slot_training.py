@@ -8,6 +8,7 @@ import sys
 import pytest
 import torch
 
+from agents.control.checkpoints import framing, image_size
 from agents.slots.clips import EpisodeClips
 from agents.slots.train import load_model, train_slots
 
@@ -63,6 +64,9 @@ def test_train_resume_and_score_through_the_cli(lt_dataset, tiny_slots, tmp_path
     assert manifest["reproduce"] == ["python -m agents train-slots ..."]
     assert manifest["scores"]["fg_ari"] == scores["fg_ari"]
     assert manifest["task"] == "lt-block4-b2b" and manifest["image_size"] == [96, 96]
+    # the camera an agent observes with: from the manifest, or (an unshipped run) its data
+    assert image_size(shipped) == image_size(out) == (96, 96)
+    assert framing(shipped) == framing(out) == "crop"
     half = load_model(shipped)
     gen = lambda: torch.Generator().manual_seed(0)  # noqa: E731
     clip = EpisodeClips.load(lt_dataset, half.cfg, 1, progress=False).frames[0][None, :3]
