@@ -197,6 +197,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--guidance-scale", type=float, help="default: the checkpoint's")
     p.add_argument("--guidance", help="what guidance drops: history+text or text (default: the "
                                       "checkpoint's)")
+    p.add_argument("--schedule", choices=("full", "pyramid"),
+                   help="sampling order of the new frames (default: the checkpoint's, full)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", help="also write the scores here")
     _run_options(p, progress=False)
@@ -410,14 +412,16 @@ def main(argv: list[str] | None = None) -> int:
         from sandbox.atomic import write_text_atomic
 
         try:
-            predictor = load_predictor(args.predictor, args.sampling_steps, args.guidance)
+            predictor = load_predictor(args.predictor, args.sampling_steps, args.guidance,
+                                       args.schedule)
             scores = score_plans(predictor, load_idm(args.idm), Latents.load(args.latents),
                                  args.horizon, args.samples, args.every, args.guidance_scale,
                                  args.seed)
         except (CheckpointError, ValueError, FileNotFoundError) as exc:
             raise SystemExit(f"eval-plans: {exc}") from exc
         scores.update(predictor=args.predictor, idm=args.idm, latents=args.latents,
-                      sampling_steps=args.sampling_steps, guidance=args.guidance, seed=args.seed)
+                      sampling_steps=args.sampling_steps, guidance=args.guidance,
+                      schedule=args.schedule, seed=args.seed)
         text = json.dumps(scores, indent=2)
         print(text)
         if args.json:

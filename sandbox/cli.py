@@ -126,6 +126,9 @@ def build_parser() -> argparse.ArgumentParser:
                           "episodes that start from states the oracle never visits")
     gen.add_argument("--prefix-steps", type=_non_negative_int, default=0,
                      help="the prefix's most steps (with --prefix-agent)")
+    gen.add_argument("--prefix-option", action="append", default=[], metavar="KEY=VALUE",
+                     help="an option of the prefix agent, as eval's --agent-option (e.g. "
+                          "sampling_steps=10)")
     gen.add_argument("--oracle-option", action="append", default=[], metavar="KEY=VALUE",
                      help="an option of the task's oracle, e.g. speed=original (LanguageTable: "
                           "the original oracle's speed caps; default speed=fast)")
@@ -165,6 +168,7 @@ def _generate(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
             shard_attempts=args.shard_attempts, max_steps=args.max_steps,
             prefix_agent=args.prefix_agent, prefix_steps=args.prefix_steps,
             oracle_options=_key_values(args.oracle_option, parser, "generate", "--oracle-option"),
+            prefix_options=_key_values(args.prefix_option, parser, "generate", "--prefix-option"),
             progress=not args.no_progress,
         )
         info = generate(config)

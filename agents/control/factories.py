@@ -41,7 +41,7 @@ def control_config(family: str, options: dict[str, Any]) -> ControlConfig:
     unknown = sorted(set(options) - set(valid))
     if unknown:
         raise ValueError(f"unknown agent options {unknown}; valid: {', '.join(valid)}")
-    cast = {k: (str(v) if k in ("mode", "guidance", "encode") else
+    cast = {k: (str(v) if k in ("mode", "guidance", "encode", "schedule") else
                 None if str(v).lower() == "none" else
                 float(v) if k == "guidance_scale" else int(v)) for k, v in options.items()}
     return replace(DEFAULTS[family], **cast)
@@ -63,10 +63,11 @@ def _idm(folder: Path):
 
 
 @lru_cache(maxsize=8)
-def _predictor(folder: Path, sampling_steps: int | None, guidance: str | None):
+def _predictor(folder: Path, sampling_steps: int | None, guidance: str | None,
+               schedule: str | None):
     from agents.slotdit.train import load_predictor
 
-    return load_predictor(folder, sampling_steps, guidance)
+    return load_predictor(folder, sampling_steps, guidance, schedule)
 
 
 @lru_cache(maxsize=8)
@@ -156,7 +157,8 @@ def _build(name: str, env, seed: int, options: dict[str, Any], ground_truth: boo
         oracle = get_task(env.unwrapped.task.name).make_oracle
         size = getattr(observer, "image_size", None)
         return GTSlotsAgent(env, observer, idm, oracle, seed, cfg, image_size=size)
-    predictor = _predictor(folders["predictor"], cfg.sampling_steps, cfg.guidance)
+    predictor = _predictor(folders["predictor"], cfg.sampling_steps, cfg.guidance,
+                           cfg.schedule)
     _check_same_latents(predictor.spec, idm_spec, name)
     return SlotDiTAgent(observer, predictor, idm, env.action_space, seed, cfg)
 

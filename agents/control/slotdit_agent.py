@@ -37,6 +37,7 @@ import numpy as np
 import torch
 
 from agents.control.observers import Observer
+from agents.slotdit.diffusion import SCHEDULES
 from agents.slotdit.latents import ENCODINGS
 from sandbox.episode import instruction_text
 
@@ -50,6 +51,7 @@ class ControlConfig:
     sampling_steps: int | None = None  # DDIM steps (None: the checkpoint's, 50)
     guidance_scale: float | None = None  # None: the checkpoint's (1.5)
     guidance: str | None = None       # what guidance drops: None, the checkpoint's ("history+text")
+    schedule: str | None = None       # "full" or "pyramid" (agents.slotdit.diffusion); None: "full"
     candidates: int = 1               # plans sampled per re-plan; the medoid's actions are used
     track: int = 0                    # 1: each action from (observed slots, the plan's next)
     smooth: int = 1                   # odd W: the plan's actions averaged over W steps
@@ -67,6 +69,9 @@ class ControlConfig:
             raise ValueError(f"track must be 0 or 1, got {self.track}")
         if self.candidates < 1:
             raise ValueError(f"candidates must be at least 1 plan, got {self.candidates}")
+        if self.schedule is not None and self.schedule not in SCHEDULES:
+            raise ValueError(f"schedule must be one of {', '.join(SCHEDULES)}, got "
+                             f"{self.schedule!r}")
         if self.encode is not None and self.encode not in ENCODINGS:
             raise ValueError(f"encode must be one of {', '.join(ENCODINGS)}, got {self.encode!r}")
         if self.smooth < 1 or self.smooth % 2 == 0:
@@ -82,7 +87,7 @@ def agent_settings(cfg: ControlConfig, observer, predictor=None) -> dict[str, An
     out = {**asdict(cfg), "encode": None if fresh is None else ("fresh" if fresh else "recurrent")}
     if predictor is not None:                 # loaded with cfg's steps and guidance, if any
         d = predictor.diffusion.cfg
-        out.update(sampling_steps=d.sampling_steps, guidance=d.guidance,
+        out.update(sampling_steps=d.sampling_steps, guidance=d.guidance, schedule=d.schedule,
                    guidance_scale=d.guidance_scale if cfg.guidance_scale is None
                    else cfg.guidance_scale)
     return out

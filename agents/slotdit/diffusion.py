@@ -32,6 +32,10 @@ class DiffusionConfig:
     # What the unconditional branch drops: "history+text" (SlotDiT: the null caption and the
     # history re-noised to K - 1) or "text" (the null caption only; the history stays clean).
     guidance: str = "history+text"
+    # Sampling order: "full" denoises every new frame together (SlotDiT); "pyramid" (Diffusion
+    # Forcing's) keeps each new frame one DDIM step behind the one before it, so a frame is
+    # denoised against nearly clean predecessors (sampling_steps + new frames - 1 model calls).
+    schedule: str = "full"
     window: int = 10               # frames per window
     history: int = 4               # frames kept as history after the first window
     # Training: with this probability a sample's first 1 or ``history`` frames are clean (k = 0),
@@ -45,6 +49,9 @@ class DiffusionConfig:
                              f"{self.sampling_steps}")
         if not 0 < self.history < self.window:
             raise ValueError(f"history must be in 1..window-1, got {self.history}")
+        if self.schedule not in SCHEDULES:
+            raise ValueError(f"schedule must be one of {', '.join(SCHEDULES)}, got "
+                             f"{self.schedule!r}")
         if self.guidance not in GUIDANCE:
             raise ValueError(f"guidance must be one of {', '.join(GUIDANCE)}, got "
                              f"{self.guidance!r}")
@@ -53,6 +60,7 @@ class DiffusionConfig:
 
 
 GUIDANCE = ("history+text", "text")
+SCHEDULES = ("full", "pyramid")
 
 
 def cosine_alphas_cumprod(steps: int, s: float) -> torch.Tensor:
@@ -156,6 +164,17 @@ class Diffusion:
         same = (k == k_next).view(*k.shape, *([1] * (x.ndim - k.ndim)))
         return torch.where(same, x, out)
 
+    def schedule_rows(self, context: torch.Tensor) -> torch.Tensor:
+        """DDIM indices (R, B, T) into ``ddim_levels`` per sampling iteration and frame, from
+        ``sampling_steps`` (pure noise) down to 0 (clean); row r -> r + 1 is one model call.
+        "full": every frame at the same index. "pyramid": the j-th new frame (in time order)
+        lags j indices behind the first, waiting at pure noise until its turn."""
+        m = self.cfg.sampling_steps
+        order = torch.cumsum(~context.to(torch.bool), 1) - 1            # (B, T), new frames 0..
+        lag = order.clamp(min=0) if self.cfg.schedule == "pyramid" else torch.zeros_like(order)
+        r = torch.arange(m + int(lag.max()) + 1).view(-1, 1, 1)
+        return (m - r + lag.cpu()[None]).clamp(0, m)
+
     @torch.no_grad()
     def sample(self, model: ModelFn, x: torch.Tensor, context: torch.Tensor, text: torch.Tensor,
                text_mask: torch.Tensor, guidance_scale: float | None = None,
@@ -173,10 +192,10 @@ class Diffusion:
         clean = x
         x = torch.where(ctx, clean, torch.randn(x.shape, generator=generator).to(x))
         guided = w != 1.0
-        for m in range(self.cfg.sampling_steps, 0, -1):
-            lv, lv_next = int(self.ddim_levels[m]), int(self.ddim_levels[m - 1])
-            k = torch.where(context, -1, lv)
-            k_next = torch.where(context, -1, lv_next)
+        rows = self.schedule_rows(context)
+        for i in range(rows.shape[0] - 1):
+            k = torch.where(context, -1, self.ddim_levels[rows[i]].to(context.device))
+            k_next = torch.where(context, -1, self.ddim_levels[rows[i + 1]].to(context.device))
             if not guided:
                 v = model(x, k.clamp(min=0), text, text_mask, None)
                 x_new = self.ddim_step(x, v, k, k_next, generator)

@@ -115,7 +115,9 @@ def save_predictor(folder: Path, net: SlotDiT, dcfg: DiffusionConfig, text: Text
 
 
 def load_predictor(folder: str | Path, sampling_steps: int | None = None,
-                   guidance: str | None = None) -> Predictor:
+                   guidance: str | None = None, schedule: str | None = None) -> Predictor:
+    """The SlotDiT predictor saved in ``folder``; the sampler's DDIM steps, guidance and
+    schedule (None: the checkpoint's) may be overridden."""
     meta = ckpt.read_config(folder, KIND)
     with ckpt.config_errors(folder, "SlotDiT"):
         cfg = DiTConfig.from_dict(meta["config"])
@@ -126,6 +128,8 @@ def load_predictor(folder: str | Path, sampling_steps: int | None = None,
         dcfg = replace(dcfg, sampling_steps=sampling_steps)
     if guidance is not None:
         dcfg = replace(dcfg, guidance=guidance)
+    if schedule is not None:
+        dcfg = replace(dcfg, schedule=schedule)
     net = SlotDiT(cfg)
     ckpt.load_weights(folder, net)
     return Predictor(net.eval(), Diffusion(dcfg), text, norm, meta.get("latents", {}))

@@ -52,6 +52,7 @@ class GenerateConfig:
     oracle_options: tuple[tuple[str, str], ...] = ()  # e.g. (("speed", "original"),)
     prefix_agent: str | None = None  # acts 1..prefix_steps unrecorded steps before ``agent``
     prefix_steps: int = 0
+    prefix_options: tuple[tuple[str, str], ...] = ()  # e.g. (("sampling_steps", "10"),)
     ray: str | None = None
     progress: bool = True
 
@@ -66,6 +67,8 @@ class GenerateConfig:
             raise ValueError(f"a prefix needs both an agent and a positive step count, got "
                              f"prefix_agent={self.prefix_agent!r}, prefix_steps="
                              f"{self.prefix_steps}")
+        if self.prefix_options and self.prefix_agent is None:
+            raise ValueError(f"prefix options {dict(self.prefix_options)} need a prefix agent")
 
 
 def resolve_task(task: str, split: str) -> str:
@@ -144,7 +147,7 @@ def run_shard(cfg: GenerateConfig, task: str, shard: int) -> dict[str, Any]:
             agent = make_agent(cfg.agent, spec, env, seed, dict(cfg.oracle_options))
             prefix, steps = None, 0
             if cfg.prefix_agent is not None:
-                prefix = make_agent(cfg.prefix_agent, spec, env, seed)
+                prefix = make_agent(cfg.prefix_agent, spec, env, seed, dict(cfg.prefix_options))
                 steps = int(np.random.default_rng([seed, 1]).integers(1, cfg.prefix_steps + 1))
             record = rollout(env, agent, seed, cfg.max_steps, prefix, steps)
             if record is not None and record.success:
@@ -205,6 +208,9 @@ def generate(cfg: GenerateConfig) -> dict[str, Any]:
     _prefix_view(cfg, task)              # a prefix agent that sees other frames: say so now
     if cfg.oracle_options:               # a bad option or value: say so before any shard runs
         make_agent(cfg.agent, get_task(task), _env_for(cfg, task), 0, dict(cfg.oracle_options))
+    if cfg.prefix_options:
+        make_agent(cfg.prefix_agent, get_task(task), _env_for(cfg, task), 0,
+                   dict(cfg.prefix_options))
     root = Path(cfg.out)
     root.mkdir(parents=True, exist_ok=True)
     config_path = root / "generate.json"
@@ -218,6 +224,7 @@ def generate(cfg: GenerateConfig) -> dict[str, Any]:
         previous.setdefault("prefix_agent", None)
         previous.setdefault("prefix_steps", 0)
         previous.setdefault("oracle_options", [])
+        previous.setdefault("prefix_options", [])
         if previous != settings:
             raise ValueError(f"{root} holds a dataset generated with other settings: {previous}; "
                              f"use another --out or the same settings ({settings})")
@@ -265,6 +272,7 @@ def generate(cfg: GenerateConfig) -> dict[str, Any]:
                                     "oracle_options": dict(cfg.oracle_options),
                                     "prefix_agent": cfg.prefix_agent,
                                     "prefix_steps": cfg.prefix_steps,
+                                    "prefix_options": dict(cfg.prefix_options),
                                     "base_seed": cfg.seed, "image_size": list(cfg.image_size),
                                     "framing": cfg.framing,
                                     "attempts": sum(done[s]["attempts"] for s in order),

@@ -262,6 +262,11 @@ def test_bad_agent_options_are_named(checkpoints, monkeypatch):
         "history+text"                                       # the checkpoint's, the paper's
     with pytest.raises(ValueError, match="guidance must be one of history\\+text, text"):
         make_agent("slotdit-state", spec, env, 0, {"guidance": "none-at-all"})
+    pyramid = make_agent("slotdit-state", spec, env, 0, {"schedule": "pyramid"})
+    assert pyramid.predictor.diffusion.cfg.schedule == "pyramid"
+    assert agent.predictor.diffusion.cfg.schedule == "full"          # the checkpoint's
+    with pytest.raises(ValueError, match="schedule must be one of full, pyramid"):
+        make_agent("slotdit-state", spec, env, 0, {"schedule": "causal"})
     env.close()
 
 

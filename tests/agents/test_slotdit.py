@@ -88,6 +88,43 @@ def test_ddim_with_an_oracle_model_recovers_the_clean_slots_and_keeps_the_contex
     assert torch.allclose(guided, x0, atol=1e-4)          # both branches agree with an oracle
 
 
+def test_the_pyramid_schedule_lags_each_new_frame_one_step_behind_the_one_before():
+    """Diffusion Forcing's pyramid: new frame j waits at pure noise for j model calls, every
+    call sees the earlier frames at no higher a level, and an oracle model still recovers the
+    clean slots; with one new frame it is the full schedule."""
+    cfg = DiffusionConfig(window=5, history=2, sampling_steps=4, schedule="pyramid")
+    d = Diffusion(cfg)
+    g = torch.Generator().manual_seed(1)
+    x0 = torch.randn(2, 5, 3, 6, generator=g)
+    text, mask = _text(2)
+    context = torch.tensor([[True, False, False, False, False],
+                            [True, True, False, False, False]])
+    seen = []
+    oracle = _oracle(d, x0)
+
+    def spy(x, k, *rest):
+        seen.append(k.clone())
+        return oracle(x, k, *rest)
+
+    x = torch.where(context[..., None, None], x0, torch.zeros_like(x0))
+    out = d.sample(spy, x, context, text, mask, guidance_scale=1.0, generator=g)
+    assert torch.allclose(out, x0, atol=1e-4)
+    assert torch.equal(out[0, :1], x[0, :1]) and torch.equal(out[1, :2], x[1, :2])
+    assert len(seen) == 4 + 3                       # sampling_steps + 4 new frames - 1
+    levels = torch.stack(seen)                      # (calls, B, T)
+    first = levels[:, 0, 1:]                        # sample 0: new frames 1..4
+    assert torch.all(first[:, :-1] <= first[:, 1:])
+    top = cfg.steps - 1
+    for j in range(4):
+        assert torch.all(first[:j, j] == top) and first[j, j] == top and first[j + 1, j] < top
+    full = Diffusion(DiffusionConfig(window=2, history=1, sampling_steps=4))
+    pyr = Diffusion(DiffusionConfig(window=2, history=1, sampling_steps=4, schedule="pyramid"))
+    one = torch.tensor([[True, False]])
+    assert torch.equal(full.schedule_rows(one), pyr.schedule_rows(one))
+    with pytest.raises(ValueError, match="schedule must be one of full, pyramid"):
+        DiffusionConfig(schedule="causal")
+
+
 def test_context_frames_are_unchanged_by_sampling_a_real_network():
     torch.manual_seed(0)
     net = SlotDiT(TINY).eval()

@@ -240,6 +240,27 @@ def test_a_random_prefix_starts_episodes_where_the_oracle_never_goes(tmp_path):
     assert not (tmp_path / "y").exists()
 
 
+def test_a_prefix_agent_gets_its_options_and_a_bad_one_is_refused_before_any_shard(tmp_path):
+    """``--prefix-option`` reaches the prefix agent (here the state agent's DDIM steps) and is
+    recorded with the dataset; an option the agent does not take stops the run up front."""
+    cfg = dict(task=TASK, episodes=1, image_size=(32, 32), shard_attempts=1, progress=False,
+               prefix_agent="slotdit-state", prefix_steps=3)
+    generate(GenerateConfig(out=tmp_path / "d", prefix_options=(("sampling_steps", "2"),), **cfg))
+    info = json.loads((tmp_path / "d" / "meta" / "info.json").read_text())["sandbox"]["sandbox"]
+    assert info["prefix_agent"] == "slotdit-state"
+    assert info["prefix_options"] == {"sampling_steps": "2"}
+    assert SandboxDataset(tmp_path / "d").num_episodes == 1
+    proc = _cli("generate", "--task", TASK, "--episodes", "1", "--out", str(tmp_path / "bad"),
+                "--image-size", "32", "--prefix-agent", "slotdit-state", "--prefix-steps", "3",
+                "--prefix-option", "sampling_step=2", cwd=tmp_path)
+    assert proc.wait(timeout=120) == 2
+    assert "unknown agent options ['sampling_step']; valid: " in proc.stderr.read()
+    assert not (tmp_path / "bad").exists()
+    with pytest.raises(ValueError, match="need a prefix agent"):
+        GenerateConfig(task=TASK, out=tmp_path / "x", episodes=1,
+                       prefix_options=(("sampling_steps", "2"),))
+
+
 def test_an_image_agent_as_prefix_sees_its_own_frames_while_the_dataset_keeps_its_size(tmp_path):
     """On-policy recovery data: the shipped ``slotdit`` agent acts first on the 224x224 frames
     it was trained on; the oracle's episode from there is recorded at the dataset's size."""
