@@ -44,6 +44,9 @@ def test_minilm_truncates(minilm):
 
 
 def test_minilm_deterministic_cached_and_normalised(minilm):
+    # Start cold: an earlier test cached SENTENCE from a batch of three, whose matmuls may round
+    # differently (within 1e-5, test_minilm_batch_matches_single) from a batch of one.
+    minilm.clear_cache()
     a, ma = minilm([SENTENCE])
     minilm.clear_cache()
     b, mb = minilm([SENTENCE])
