@@ -12,7 +12,7 @@ import hashlib
 import json
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any, Callable, Iterator
 
 import torch
 from safetensors.torch import load_file, save_file
@@ -73,10 +73,12 @@ def config_errors(folder: str | Path, what: str) -> Iterator[None]:
         raise CheckpointError(f"checkpoint {folder}: bad {what} config: {exc}") from exc
 
 
-def load_weights(folder: str | Path, model: torch.nn.Module, strict_prefixes: tuple[str, ...] = ()
+def load_weights(folder: str | Path, model: torch.nn.Module, strict_prefixes: tuple[str, ...] = (),
+                 adapt: Callable[[dict[str, torch.Tensor]], dict[str, torch.Tensor]] | None = None
                  ) -> None:
     """Load ``model.safetensors`` into ``model``; keys under ``strict_prefixes`` may be absent
-    (frozen parts saved elsewhere, e.g. a pretrained backbone)."""
+    (frozen parts saved elsewhere, e.g. a pretrained backbone). ``adapt`` maps the stored
+    weights to the model's layout first (e.g. a deeper network grown from them)."""
     path = Path(folder) / WEIGHTS
     if not path.is_file():
         raise CheckpointError(f"checkpoint {folder} has no {WEIGHTS}")
@@ -84,6 +86,8 @@ def load_weights(folder: str | Path, model: torch.nn.Module, strict_prefixes: tu
         state = load_file(str(path))
     except Exception as exc:  # safetensors raises its own error types for corrupt files
         raise CheckpointError(f"checkpoint weights {path} cannot be read: {exc}") from exc
+    if adapt is not None:
+        state = adapt(state)
     try:
         missing, unexpected = model.load_state_dict(state, strict=False)
     except RuntimeError as exc:      # shape mismatches

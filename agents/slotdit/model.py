@@ -164,6 +164,27 @@ class DiTBlock(nn.Module):
         return x + g2 * self.mlp(modulate(self.norm2(x), b2, s2))
 
 
+def deepen_state(state: dict[str, torch.Tensor], depth: int, new_depth: int
+                 ) -> dict[str, torch.Tensor]:
+    """The weights of a ``depth``-block SlotDiT laid out for ``new_depth`` blocks (a multiple):
+    block i becomes block i*r, followed by r-1 copies of it whose adaLN output layers
+    (``ada`` and ``ada_cross``) are zeroed, so their gates are 0 and the deeper network computes
+    what the shallower one did; training opens the gates, as adaLN-Zero does in a fresh DiT."""
+    if depth < 1 or new_depth % depth:
+        raise ValueError(f"a SlotDiT of depth {depth} deepens only to a multiple of it, not "
+                         f"{new_depth}")
+    r = new_depth // depth
+    out = {k: v for k, v in state.items() if not k.startswith("blocks.")}
+    for key, value in state.items():
+        if not key.startswith("blocks."):
+            continue
+        _, i, rest = key.split(".", 2)
+        for c in range(r):
+            zero = c > 0 and rest.startswith(("ada.1.", "ada_cross.1."))
+            out[f"blocks.{int(i) * r + c}.{rest}"] = torch.zeros_like(value) if zero else value
+    return out
+
+
 class SlotDiT(nn.Module):
     def __init__(self, cfg: DiTConfig) -> None:
         super().__init__()

@@ -29,7 +29,7 @@ from agents.config import ConfigMixin
 from agents.slotdit.diffusion import Diffusion, DiffusionConfig
 from agents.slotdit.latent_norm import LatentNorm
 from agents.slotdit.latents import Latents, latent_files
-from agents.slotdit.model import DiTConfig, SlotDiT
+from agents.slotdit.model import DiTConfig, SlotDiT, deepen_state
 from agents.slotdit.text import TextEncoder, make_text_encoder
 from agents.training_loop import Schedule, run_loop
 
@@ -215,6 +215,16 @@ def validate(pred: Predictor, lat: Latents, episodes: list[int], seed: int,
     return out
 
 
+def _init_depth(init: str | Path, cfg: DiTConfig) -> int:
+    """The init's depth: this run's, or a divisor of it that the run grows from
+    (``deepen_state``); any other difference is left to ``read_init`` to refuse."""
+    depth = int(ckpt.read_config(init, KIND)["config"].get("depth", cfg.depth))
+    if depth != cfg.depth and (depth < 1 or cfg.depth % depth):
+        raise ckpt.CheckpointError(f"--init {init} has {depth} blocks; a run can grow it only "
+                                   f"to a multiple of that, not {cfg.depth}")
+    return depth
+
+
 def train_slotdit(latents: str | Path | list[str | Path], out: str | Path, cfg: DiTConfig,
                   dcfg: DiffusionConfig = DiffusionConfig(), tcfg: TrainConfig = TrainConfig(),
                   slot_checkpoint: str | Path | None = None,
@@ -223,8 +233,9 @@ def train_slotdit(latents: str | Path | list[str | Path], out: str | Path, cfg: 
                   max_minutes: float | None = None, init: str | Path | None = None
                   ) -> dict[str, Any]:
     """Train (or resume, from ``out``'s train state) a SlotDiT on cached latents. ``init``
-    fine-tunes: a SlotDiT checkpoint of the same architecture and latents whose weights and
-    latent map the run starts from (a fresh optimiser, step 0; a map of another
+    fine-tunes: a SlotDiT checkpoint of the same architecture (or of a depth that divides
+    this run's: its blocks repeated with closed gates, ``deepen_state``) and latents whose
+    weights and latent map the run starts from (a fresh optimiser, step 0; a map of another
     ``latent_norm`` kind, or any map with a ``latent_gain`` other than 1, is fitted afresh,
     and the weights only give the network a start).
     ``latents`` may be several files of one slot model (e.g. oracle episodes and episodes
@@ -246,7 +257,9 @@ def train_slotdit(latents: str | Path | list[str | Path], out: str | Path, cfg: 
                          f"({cfg.window}) differ")
     text = make_text_encoder(tcfg.text_encoder)
     cfg = cfg.with_(text_dim=text.dim, text_tokens=text.max_tokens)
-    init_meta = None if init is None else ckpt.read_init(init, KIND, asdict(cfg), lat.spec)
+    init_depth = None if init is None else _init_depth(init, cfg)
+    init_meta = None if init is None else ckpt.read_init(
+        init, KIND, asdict(cfg.with_(depth=init_depth)), lat.spec)
     init_fact = None if init is None else ckpt.init_fact(init, init_meta)
     if (out / ckpt.CONFIG).exists():
         meta = ckpt.read_config(out, KIND)
@@ -279,7 +292,9 @@ def train_slotdit(latents: str | Path | list[str | Path], out: str | Path, cfg: 
     torch.manual_seed(tcfg.seed)
     net = SlotDiT(cfg)
     if init is not None:
-        ckpt.load_weights(init, net)           # the init's EMA weights start both copies
+        # the init's EMA weights start both copies (laid out deeper where the run is deeper)
+        ckpt.load_weights(init, net, adapt=None if init_depth == cfg.depth else
+                          lambda st: deepen_state(st, init_depth, cfg.depth))
     ema = copy.deepcopy(net).requires_grad_(False)
     diffusion = Diffusion(dcfg)
     opt = torch.optim.AdamW(net.parameters(), lr=tcfg.lr, weight_decay=0.0)

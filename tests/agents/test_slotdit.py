@@ -8,7 +8,8 @@ import torch
 
 from agents.slotdit.diffusion import (Diffusion, DiffusionConfig, cosine_alphas_cumprod,
                                       fused_snr_weights)
-from agents.slotdit.model import DiTConfig, SlotDiT, apply_rope, preset, rope_angles
+from agents.slotdit.model import (DiTConfig, SlotDiT, apply_rope, deepen_state, preset,
+                                  rope_angles)
 
 TINY = DiTConfig(preset="tiny", slot_dim=6, num_slots=3, window=5, hidden=32, depth=2, heads=2,
                  text_dim=8, text_tokens=4)
@@ -241,6 +242,33 @@ def _trained_like(cfg):
     for block in net.blocks:                 # give the zero-initialised gates some weight
         torch.nn.init.normal_(block.ada[-1].weight, std=0.2)
     return net
+
+
+def test_a_deepened_network_computes_what_the_shallow_one_did_and_then_trains_its_new_blocks():
+    shallow = _trained_like(TINY)
+    for block in shallow.blocks:                       # open the cross gates as training would
+        torch.nn.init.normal_(block.ada_cross[-1].weight, std=0.2)
+    deep = SlotDiT(TINY.with_(depth=6)).eval()
+    deep.load_state_dict(deepen_state(shallow.state_dict(), 2, 6))
+    x, k = torch.randn(2, 5, 3, 6), torch.randint(0, 1000, (2, 5))
+    text, mask = _text(2)
+    with torch.no_grad():
+        assert torch.allclose(deep(x, k, text, mask), shallow(x, k, text, mask), atol=1e-5)
+    # blocks 0, 3 carry blocks 0, 1; their copies are the same weights with closed gates
+    for src, dst in [(0, 1), (0, 2), (1, 4), (1, 5)]:
+        mine, theirs = deep.blocks[dst], shallow.blocks[src]
+        assert torch.equal(mine.attn.qkv.weight, theirs.attn.qkv.weight)
+        assert torch.count_nonzero(mine.ada[-1].weight) == 0
+        assert torch.count_nonzero(mine.ada_cross[-1].bias) == 0
+    assert torch.equal(deep.blocks[3].ada[-1].weight, shallow.blocks[1].ada[-1].weight)
+    # the closed gates still get gradients, so the new blocks can open (adaLN-Zero)
+    deep.train()
+    v = deep(x, k, text, mask)
+    v.square().mean().backward()
+    assert deep.blocks[1].ada[-1].weight.grad.abs().sum() > 0
+    assert deep.blocks[1].attn.qkv.weight.grad.abs().sum() == 0       # gated off for now
+    with pytest.raises(ValueError, match="only to a multiple of it, not 5"):
+        deepen_state(shallow.state_dict(), 2, 5)
 
 
 def test_temporal_rope_is_equivariant_to_permuting_slots_within_frames():

@@ -184,6 +184,33 @@ def test_fine_tuning_starts_from_the_init_checkpoint(lt_dataset, tmp_path):
         train_slotdit(lat_path, tmp_path / "b", TINY, DIFF, frozen, progress=False)
 
 
+def test_a_fine_tune_may_grow_the_inits_depth_and_starts_where_the_init_was(lt_dataset,
+                                                                           tmp_path):
+    from agents.checkpoint import CheckpointError
+
+    lat = state_slots(lt_dataset, progress=False)
+    lat_path = lat.save(tmp_path / "state.safetensors")
+    tcfg = TrainConfig(steps=3, batch_size=4, val_episodes=2, val_sampling_steps=2,
+                       warmup_steps=1)
+    train_slotdit(lat_path, tmp_path / "a", TINY, DIFF, tcfg, progress=False)
+    frozen = TrainConfig(**{**tcfg.__dict__, "lr": 0.0, "steps": 1})   # lr 0: nothing moves
+    train_slotdit(lat_path, tmp_path / "b", TINY.with_(depth=3), DIFF, frozen, progress=False,
+                  init=tmp_path / "a")
+    a, b = load_predictor(tmp_path / "a"), load_predictor(tmp_path / "b")
+    assert len(b.net.blocks) == 3
+    meta = json.loads((tmp_path / "b" / "config.json").read_text())
+    assert meta["config"]["depth"] == 3 and meta["init"]["trained_steps"] == 3
+    context = lat.slots[None, :1]
+    torch.manual_seed(5)
+    ours = b.rollout(context, 3, [lat.instructions[0]])
+    torch.manual_seed(5)
+    theirs = a.rollout(context, 3, [lat.instructions[0]])
+    assert torch.allclose(ours, theirs, atol=1e-4)            # the same plans, deeper
+    with pytest.raises(CheckpointError, match="grow it only to a multiple of that, not 2"):
+        train_slotdit(lat_path, tmp_path / "c", TINY.with_(depth=2), DIFF, frozen,
+                      progress=False, init=tmp_path / "b")
+
+
 def test_cli_fine_tune_keeps_the_inits_architecture_and_diffusion_recipe(lt_dataset, tmp_path):
     from agents.__main__ import main
 
