@@ -66,16 +66,21 @@ def fine_tune_offset(folder: Path, x: str) -> float:
     return float(before["training_wall_minutes"] if x == "wall_s" else before["trained_steps"])
 
 
-def _finish(fig, ax, title: str, out: str | Path, legend_size: float | None = None) -> Path:
-    """Title, grid and legend, then the figure written to ``out`` (a temporary name renamed)."""
+def _finish(fig, ax, title: str, out: str | Path, legend_size: float | None = None,
+            legend_outside: bool = False) -> Path:
+    """Title, grid and legend (``legend_outside``: right of the axes, clear of the data), then
+    the figure written to ``out`` (a temporary name renamed)."""
     ax.set_title(title)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=legend_size)
+    if legend_outside:
+        ax.legend(fontsize=legend_size, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    else:
+        ax.legend(fontsize=legend_size)
     fig.tight_layout()
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     with atomic_path(out) as tmp:
-        fig.savefig(tmp)
+        fig.savefig(tmp, bbox_inches="tight" if legend_outside else None)
     plt.close(fig)
     return out
 
@@ -121,7 +126,7 @@ def plot_success(curves: dict[str, list[tuple[int, int, int]]], out: str | Path,
     line per agent; ``targets`` draws each agent's goal as a dashed line in its colour."""
     from sandbox.wilson import wilson_interval
 
-    fig, ax = plt.subplots(figsize=(6.4, 3.6), dpi=120)
+    fig, ax = plt.subplots(figsize=(10.0, 3.8), dpi=120)     # room for the legend beside it
     for label, points in curves.items():
         points = sorted(points)
         xs = [p[0] for p in points]
@@ -135,4 +140,4 @@ def plot_success(curves: dict[str, list[tuple[int, int, int]]], out: str | Path,
     ax.set_xlabel("predictor training steps")
     ax.set_ylabel("success rate (%)")
     ax.set_ylim(0, 100)
-    return _finish(fig, ax, title, out, legend_size=8)
+    return _finish(fig, ax, title, out, legend_size=8, legend_outside=True)
