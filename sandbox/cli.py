@@ -131,7 +131,8 @@ def build_parser() -> argparse.ArgumentParser:
                           "sampling_steps=10)")
     gen.add_argument("--oracle-option", action="append", default=[], metavar="KEY=VALUE",
                      help="an option of the task's oracle, e.g. speed=original (LanguageTable: "
-                          "the original oracle's speed caps; default speed=fast)")
+                          "the original oracle's speed caps; speed=slow: a quarter of the "
+                          "default's; default speed=fast)")
     gen.add_argument("--no-progress", action="store_true", help="hide the progress bar")
 
     ds = sub.add_parser("dataset", help="inspect a generated dataset")

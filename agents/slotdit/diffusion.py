@@ -42,6 +42,11 @@ class DiffusionConfig:
     # the configuration sampling uses. 0 is SlotDiT / DFoT (all levels independent); a short
     # CPU run learns to use its history much sooner with 0.5.
     context_prob: float = 0.0
+    # Training: with this probability every frame of a sample shares one level (drawn once),
+    # the configuration "full" sampling denoises; clean history frames (``context_prob``) stay
+    # clean. 0 is SlotDiT / DFoT: with independent levels, the case every step of sampling
+    # meets (no future frame cleaner than the others) is a vanishing share of training.
+    shared_level_prob: float = 0.0
 
     def __post_init__(self) -> None:
         if not 0 < self.sampling_steps <= self.steps:
@@ -57,6 +62,9 @@ class DiffusionConfig:
                              f"{self.guidance!r}")
         if not 0.0 <= self.context_prob <= 1.0:
             raise ValueError(f"context_prob must be in [0, 1], got {self.context_prob}")
+        if not 0.0 <= self.shared_level_prob <= 1.0:
+            raise ValueError(f"shared_level_prob must be in [0, 1], got "
+                             f"{self.shared_level_prob}")
 
 
 GUIDANCE = ("history+text", "text")
@@ -131,9 +139,14 @@ class Diffusion:
              null: torch.Tensor | None = None, generator: torch.Generator | None = None,
              ) -> torch.Tensor:
         """Independent uniform levels per (sample, frame), weighted v-MSE over everything
-        (with ``context_prob``: some samples start with clean history frames)."""
+        (with ``shared_level_prob``: some samples' frames share one level; with
+        ``context_prob``: some samples start with clean history frames)."""
         b, t = x0.shape[:2]
-        k = torch.randint(0, self.cfg.steps, (b, t), generator=generator).to(x0.device)
+        k = torch.randint(0, self.cfg.steps, (b, t), generator=generator)
+        if self.cfg.shared_level_prob > 0:
+            share = torch.rand(b, generator=generator) < self.cfg.shared_level_prob
+            k = torch.where(share[:, None], k[:, :1], k)
+        k = k.to(x0.device)
         if self.cfg.context_prob > 0:
             pick = torch.rand(b, generator=generator) < self.cfg.context_prob
             n_ctx = torch.where(torch.rand(b, generator=generator) < 0.5, 1, self.cfg.history)

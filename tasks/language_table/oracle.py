@@ -19,7 +19,10 @@ slowing within 6 cm of the goal (Block-4 b2b: 18 steps an episode); ``original``
 original oracle's caps (``push_oracle_rrt_slowdown.py``): 0.03 a step in free space, 0.035
 otherwise, and, outside free space, the cap times its slowdown table on the block's distance to
 its current subgoal. The original's block subgoals are RRT* nodes about one RRT step (0.05)
-apart, so here that distance is the distance to the goal capped at 0.05.
+apart, so here that distance is the distance to the goal capped at 0.05. ``slow`` is ``fast``
+at a quarter of its caps (0.0125 a step, pushes at up to 0.0075): Block-4 b2b in 48 steps, nearer
+the 76 the original's RRT* oracle spends on Block-8 b2b (with its detours and re-orienting), so a
+9-action plan covers a share of an episode closer to the one in the paper's data.
 """
 
 from __future__ import annotations
@@ -57,11 +60,16 @@ class Speed:
 
     free: float                 # travel to the staging point
     push: float                 # the cap while pushing, before slowing near the goal
-    original_slowdown: bool     # the original's table (else 0.5 x distance, >= MIN_PUSH_SPEED_M)
+    original_slowdown: bool     # the original's table (else 0.5 x distance, >= min_push)
+    min_push: float = MIN_PUSH_SPEED_M
+    stall_steps: int = B2B_STALL_STEPS   # b2b: steps without the gap closing that count as a stall
+    lunge: float = 0.01         # how much faster than the push the pusher may close on the block
 
 
 SPEEDS = {"fast": Speed(free=FREE_SPEED_M, push=PUSH_SPEED_M, original_slowdown=False),
-          "original": Speed(free=0.03, push=0.035, original_slowdown=True)}
+          "original": Speed(free=0.03, push=0.035, original_slowdown=True),
+          "slow": Speed(free=FREE_SPEED_M / 4, push=PUSH_SPEED_M / 4, original_slowdown=False,
+                        min_push=MIN_PUSH_SPEED_M / 4, stall_steps=4 * B2B_STALL_STEPS, lunge=0.0025)}
 # The original's ``_maybe_slowdown``: below each distance, the cap times its factor.
 ORIGINAL_SLOWDOWN = ((0.02, 0.2), (0.04, 0.3), (0.06, 0.4), (0.08, 0.5), (0.1, 0.6))
 ORIGINAL_SUBGOAL_SPACING_M = 0.05
@@ -70,7 +78,7 @@ ORIGINAL_SUBGOAL_SPACING_M = 0.05
 def push_speed(speed: Speed, remaining: float) -> float:
     """The push cap with the block ``remaining`` from its goal."""
     if not speed.original_slowdown:
-        return float(np.clip(0.5 * remaining, MIN_PUSH_SPEED_M, speed.push))
+        return float(np.clip(0.5 * remaining, speed.min_push, speed.push))
     dist = min(remaining, ORIGINAL_SUBGOAL_SPACING_M)
     return speed.push * next((f for d, f in ORIGINAL_SLOWDOWN if dist < d), 1.0)
 
@@ -163,8 +171,8 @@ class PushOracle:
         around the target block so the start block turns and slides to a narrower contact."""
         gap = float(np.linalg.norm(state.xy(block) - target_xy))
         self._gaps.append(gap)
-        if (len(self._gaps) > B2B_STALL_STEPS and gap < 0.07
-                and self._gaps[-B2B_STALL_STEPS - 1] - gap < 0.002):
+        stall = self.speed.stall_steps
+        if len(self._gaps) > stall and gap < 0.07 and self._gaps[-stall - 1] - gap < 0.002:
             self._swing = -self._swing if self._swing else np.radians(60.0)
             self._gaps.clear()
         away = unit(state.xy(block) - target_xy)
@@ -233,7 +241,7 @@ class PushOracle:
             speed = push_speed(self.speed, remaining)
             step = contact + d * speed - state.effector_target_xy
             n = float(np.linalg.norm(step))
-            limit = speed + 0.01  # never lunge into the block faster than the push itself
+            limit = speed + self.speed.lunge  # never lunge into the block much faster than the push
             return (step if n <= limit else step / n * limit).astype(np.float32)
         staging = p - d * (reach + STAGING_GAP_M)
         obstacles = self._effector_obstacles(state, protected)

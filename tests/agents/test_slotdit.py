@@ -333,7 +333,8 @@ def test_null_caption_replaces_text_only_where_asked():
     assert not torch.allclose(net(x, k, text, mask), net(x, k, other, mask), atol=1e-4)
 
 
-def test_context_prob_trains_on_clean_history_frames():
+def _training_levels(cfg: DiffusionConfig, generator: torch.Generator) -> torch.Tensor:
+    """The (sample, frame) noise levels one training loss draws for 64 windows of 5 frames."""
     seen = []
 
     def model(x, k, text, mask, null):
@@ -341,15 +342,30 @@ def test_context_prob_trains_on_clean_history_frames():
         return torch.zeros_like(x)
 
     text, mask = _text(64)
-    x0 = torch.randn(64, 5, 3, 6)
-    Diffusion(DiffusionConfig(window=5, history=2, context_prob=1.0)).loss(
-        model, x0, text, mask, generator=torch.Generator().manual_seed(0))
-    k = seen[-1]
+    Diffusion(cfg).loss(model, torch.randn(64, 5, 3, 6), text, mask, generator=generator)
+    return seen[-1]
+
+
+def test_context_prob_trains_on_clean_history_frames():
+    k = _training_levels(DiffusionConfig(window=5, history=2, context_prob=1.0),
+                         torch.Generator().manual_seed(0))
     assert torch.all(k[:, 0] == 0)                         # every sample has a clean frame 0
     two = (k[:, 1] == 0).float().mean()
     assert 0.3 < float(two) < 0.7                          # half of them 'history' = 2 frames
-    Diffusion(DiffusionConfig(window=5, history=2)).loss(
-        model, x0, text, mask, generator=torch.Generator().manual_seed(0))
-    assert float((seen[-1][:, 0] == 0).float().mean()) < 0.05   # SlotDiT: all independent
+    k = _training_levels(DiffusionConfig(window=5, history=2), torch.Generator().manual_seed(0))
+    assert float((k[:, 0] == 0).float().mean()) < 0.05     # SlotDiT: all independent
     with pytest.raises(ValueError, match="context_prob"):
         DiffusionConfig(context_prob=2.0)
+
+
+def test_shared_level_prob_gives_every_frame_of_a_sample_one_level():
+    gen = torch.Generator().manual_seed(0)
+    k = _training_levels(DiffusionConfig(window=5, history=2, shared_level_prob=1.0), gen)
+    assert torch.all(k == k[:, :1]) and k[:, 0].unique().numel() > 10   # one level a sample
+    k = _training_levels(DiffusionConfig(window=5, history=2, shared_level_prob=0.5,
+                                         context_prob=1.0), gen)
+    assert torch.all(k[:, 0] == 0)                         # clean history stays clean
+    shared = (k[:, 2:] == k[:, 2:3]).all(1).float().mean()  # the frames after the history
+    assert 0.3 < float(shared) < 0.7
+    with pytest.raises(ValueError, match="shared_level_prob"):
+        DiffusionConfig(shared_level_prob=-0.1)

@@ -101,8 +101,24 @@ def test_original_speed_keeps_the_original_caps_and_still_solves():
         assert solved >= 3, (speed, solved)
         sizes[speed] = float(np.linalg.norm(actions, axis=1).max())
     assert sizes["original"] <= 0.03 + 1e-6 < sizes["fast"], sizes
-    with pytest.raises(ValueError, match="one of fast, original"):
-        PushOracle(env, speed="slow")
+    with pytest.raises(ValueError, match="one of fast, original, slow"):
+        PushOracle(env, speed="turbo")
+
+
+def test_slow_speed_stays_under_a_quarter_of_the_fast_caps_and_solves():
+    """``speed="slow"``: steps no larger than 0.0125 (a quarter of fast's 0.05), episodes
+    several times longer than fast's on the same seeds, and the same seeds solved."""
+    env = make_env("block4", "b2b", image_size=None)
+    actions, steps = [], {}
+    for speed in ("fast", "slow"):
+        mine = []
+        results = [_episode(env, PushOracle(env, speed=speed), seed, mine) for seed in range(3)]
+        assert sum(r["success"] for r in results) >= 2, (speed, results)
+        steps[speed] = len(mine)
+        if speed == "slow":
+            actions = mine
+    assert float(np.linalg.norm(actions, axis=1).max()) <= 0.0125 + 1e-6
+    assert steps["slow"] > 2.5 * steps["fast"], steps
 
 
 def test_original_slowdown_table():
