@@ -111,8 +111,8 @@ def test_an_oracle_option_is_recorded_and_checked_before_any_shard(tmp_path):
     assert np.linalg.norm(np.stack(actions), axis=1).max() <= 0.03 + 1e-6
     proc = _cli(*_args(root, 2), cwd=tmp_path)          # the default speed into that folder
     assert proc.wait(timeout=120) == 2 and "other settings" in proc.stderr.read()
-    proc = _cli(*_args(tmp_path / "bad", 2, "--oracle-option", "speed=slow"), cwd=tmp_path)
-    assert proc.wait(timeout=120) == 2 and "one of fast, original" in proc.stderr.read()
+    proc = _cli(*_args(tmp_path / "bad", 2, "--oracle-option", "speed=turbo"), cwd=tmp_path)
+    assert proc.wait(timeout=120) == 2 and "one of fast, original, slow" in proc.stderr.read()
     assert not (tmp_path / "bad").exists()
 
 
