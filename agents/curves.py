@@ -127,13 +127,15 @@ def plot_success(curves: dict[str, list[tuple[int, int, int]]], out: str | Path,
     from sandbox.wilson import wilson_interval
 
     fig, ax = plt.subplots(figsize=(10.0, 3.8), dpi=120)     # room for the legend beside it
-    for label, points in curves.items():
+    markers = ("o", "s", "^", "D")     # another marker each time the 10 default colours repeat
+    for i, (label, points) in enumerate(curves.items()):
         points = sorted(points)
         xs = [p[0] for p in points]
         ys = [100.0 * p[1] / p[2] for p in points]
         lo, hi = zip(*(wilson_interval(p[1], p[2]) for p in points))
         err = [[y - 100 * a for y, a in zip(ys, lo)], [100 * b - y for y, b in zip(ys, hi)]]
-        line = ax.errorbar(xs, ys, yerr=err, marker="o", markersize=4, capsize=3,
+        line = ax.errorbar(xs, ys, yerr=err, marker=markers[i // 10 % 4], markersize=4,
+                           capsize=3,
                            label=f"{label} ({', '.join(str(p[2]) for p in points)} episodes)")
         if targets and label in targets:
             ax.axhline(targets[label], color=line[0].get_color(), linestyle="--", linewidth=1)
