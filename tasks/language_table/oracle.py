@@ -42,6 +42,7 @@ PUSHER_RADIUS_M = 0.0127
 FREE_SPEED_M = 0.05      # per 10 Hz step in free space (0.5 m/s)
 PUSH_SPEED_M = 0.03      # per step while pushing (0.3 m/s), slowed near the goal
 MIN_PUSH_SPEED_M = 0.008
+LUNGE_M = 0.01           # the most a step closing on the block may exceed the push speed by
 STAGING_GAP_M = 0.03     # how far behind the contact point the pusher lines up
 EFFECTOR_MARGIN_M = 0.01
 BLOCK_MARGIN_M = 0.012
@@ -63,13 +64,14 @@ class Speed:
     original_slowdown: bool     # the original's table (else 0.5 x distance, >= min_push)
     min_push: float = MIN_PUSH_SPEED_M
     stall_steps: int = B2B_STALL_STEPS   # b2b: steps without the gap closing that count as a stall
-    lunge: float = 0.01         # how much faster than the push the pusher may close on the block
+    lunge: float = LUNGE_M      # how much faster than the push the pusher may close on the block
 
 
 SPEEDS = {"fast": Speed(free=FREE_SPEED_M, push=PUSH_SPEED_M, original_slowdown=False),
           "original": Speed(free=0.03, push=0.035, original_slowdown=True),
           "slow": Speed(free=FREE_SPEED_M / 4, push=PUSH_SPEED_M / 4, original_slowdown=False,
-                        min_push=MIN_PUSH_SPEED_M / 4, stall_steps=4 * B2B_STALL_STEPS, lunge=0.0025)}
+                        min_push=MIN_PUSH_SPEED_M / 4, stall_steps=4 * B2B_STALL_STEPS,
+                        lunge=LUNGE_M / 4)}
 # The original's ``_maybe_slowdown``: below each distance, the cap times its factor.
 ORIGINAL_SLOWDOWN = ((0.02, 0.2), (0.04, 0.3), (0.06, 0.4), (0.08, 0.5), (0.1, 0.6))
 ORIGINAL_SUBGOAL_SPACING_M = 0.05

@@ -107,17 +107,16 @@ def test_original_speed_keeps_the_original_caps_and_still_solves():
 
 def test_slow_speed_stays_under_a_quarter_of_the_fast_caps_and_solves():
     """``speed="slow"``: steps no larger than 0.0125 (a quarter of fast's 0.05), episodes
-    several times longer than fast's on the same seeds, and the same seeds solved."""
+    several times longer than fast's on the same seeds, and most of them solved."""
     env = make_env("block4", "b2b", image_size=None)
-    actions, steps = [], {}
+    actions = {}
     for speed in ("fast", "slow"):
-        mine = []
-        results = [_episode(env, PushOracle(env, speed=speed), seed, mine) for seed in range(3)]
-        assert sum(r["success"] for r in results) >= 2, (speed, results)
-        steps[speed] = len(mine)
-        if speed == "slow":
-            actions = mine
-    assert float(np.linalg.norm(actions, axis=1).max()) <= 0.0125 + 1e-6
+        actions[speed] = []
+        solved = sum(_episode(env, PushOracle(env, speed=speed), seed, actions[speed])["success"]
+                     for seed in range(3))
+        assert solved >= 2, (speed, solved)
+    assert float(np.linalg.norm(actions["slow"], axis=1).max()) <= 0.0125 + 1e-6
+    steps = {k: len(v) for k, v in actions.items()}
     assert steps["slow"] > 2.5 * steps["fast"], steps
 
 
