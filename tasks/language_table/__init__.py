@@ -44,10 +44,10 @@ def _make_env(blocks: str, family: str, split: str, **kwargs):
     return make_env(blocks=blocks, task=family, split=split, **kwargs)
 
 
-def _make_oracle(env, seed: int, speed: str = "fast"):
+def _make_oracle(env, seed: int, **options):
     from tasks.language_table.oracle import PushOracle
 
-    return PushOracle(env, seed=seed, speed=speed)
+    return PushOracle(env, seed=seed, **options)
 
 
 def task_specs() -> list[TaskSpec]:
@@ -63,7 +63,7 @@ def task_specs() -> list[TaskSpec]:
                 specs.append(TaskSpec(
                     name=name,
                     make_env=partial(_make_env, blocks, family, split),
-                    make_oracle=_make_oracle, oracle_options=("speed",),
+                    make_oracle=_make_oracle, oracle_options=("speed", "clearance"),
                     description=f"LanguageTable {scenes}: {FAMILY_TITLES[family]}"
                                 + (f" [{', '.join(where)}]" if where else ""),
                     tags=tags,

@@ -23,6 +23,11 @@ apart, so here that distance is the distance to the goal capped at 0.05. ``slow`
 at a quarter of its caps (0.0125 a step, pushes at up to 0.0075): Block-4 b2b in 48 steps, nearer
 the 76 the original's RRT* oracle spends on Block-8 b2b (with its detours and re-orienting), so a
 9-action plan covers a share of an episode closer to the one in the paper's data.
+
+Clearance (``clearance``, metres): how far the pusher's edge keeps from the edge of a block's
+bounding circle while it travels around it, 0.01 by default. A wider one (up to 0.05) makes
+wider detours, and the staging point moves back by as much, so a learner that copies the
+approach a little off still passes the block instead of knocking it.
 """
 
 from __future__ import annotations
@@ -44,7 +49,8 @@ PUSH_SPEED_M = 0.03      # per step while pushing (0.3 m/s), slowed near the goa
 MIN_PUSH_SPEED_M = 0.008
 LUNGE_M = 0.01           # the most a step closing on the block may exceed the push speed by
 STAGING_GAP_M = 0.03     # how far behind the contact point the pusher lines up
-EFFECTOR_MARGIN_M = 0.01
+EFFECTOR_MARGIN_M = 0.01   # the default clearance
+MAX_CLEARANCE_M = 0.05
 BLOCK_MARGIN_M = 0.012
 PROTECT_MARGIN_M = 0.02
 # Keep block waypoints this far inside the effector workspace so the pusher can still get
@@ -85,6 +91,18 @@ def push_speed(speed: Speed, remaining: float) -> float:
     return speed.push * next((f for d, f in ORIGINAL_SLOWDOWN if dist < d), 1.0)
 
 
+def _clearance(value: float | str) -> float:
+    """The ``clearance`` option as metres in [0, MAX_CLEARANCE_M]; anything else is an error."""
+    try:
+        metres = float(value)
+    except (TypeError, ValueError):
+        metres = float("nan")
+    if not 0.0 <= metres <= MAX_CLEARANCE_M:
+        raise ValueError(f"oracle clearance must be a number of metres in [0, {MAX_CLEARANCE_M}] "
+                         f"(default {EFFECTOR_MARGIN_M}), got {value!r}")
+    return metres
+
+
 def clamp_reachable(xy: np.ndarray) -> np.ndarray:
     return np.array([
         np.clip(xy[0], board.X_MIN + REACH_MARGIN_M, board.X_MAX - REACH_MARGIN_M),
@@ -109,9 +127,13 @@ def bounding_radius(block: str) -> float:
 class PushOracle:
     """Scripted expert: ``act(obs)`` returns the next 2-D effector-target delta."""
 
-    def __init__(self, env, seed: int = 0, speed: str = "fast") -> None:
+    def __init__(self, env, seed: int = 0, speed: str = "fast",
+                 clearance: float | str = EFFECTOR_MARGIN_M) -> None:
         if speed not in SPEEDS:
             raise ValueError(f"oracle speed must be one of {', '.join(SPEEDS)}, got {speed!r}")
+        self.clearance = _clearance(clearance)
+        # The staging point backs off with the clearance, so it stays outside the block's circle.
+        self.staging_gap = STAGING_GAP_M + self.clearance - EFFECTOR_MARGIN_M
         self.env = env.unwrapped
         self.task = self.env.task
         self.seed = seed
@@ -140,7 +162,7 @@ class PushOracle:
     def _effector_obstacles(self, state: BoardState, protected: set[str]) -> list[Circle]:
         out = []
         for b in state.blocks_on_table:
-            margin = PROTECT_MARGIN_M if b in protected else EFFECTOR_MARGIN_M
+            margin = max(PROTECT_MARGIN_M, self.clearance) if b in protected else self.clearance
             out.append((state.xy(b), bounding_radius(b) + PUSHER_RADIUS_M + margin))
         return out
 
@@ -193,7 +215,7 @@ class PushOracle:
                 c, s = np.cos(delta), np.sin(delta)
                 u = np.array([c * away[0] - s * away[1], s * away[0] + c * away[1]])
                 reach = support(block, state.block_yaw[block], -u) + PUSHER_RADIUS_M
-                staging = p - u * (reach + STAGING_GAP_M)
+                staging = p - u * (reach + self.staging_gap)
                 if all(np.linalg.norm(staging - state.xy(o)) > bounding_radius(o) + PUSHER_RADIUS_M
                        + 0.004 for o in others):
                     best = u
@@ -237,7 +259,7 @@ class PushOracle:
         rel = e - p
         along = float(np.dot(rel, d))
         lateral = float(np.linalg.norm(rel - along * d))
-        behind = -(reach + STAGING_GAP_M + 0.012) < along < -(reach - 0.012)
+        behind = -(reach + self.staging_gap + 0.012) < along < -(reach - 0.012)
         if behind and lateral < 0.012:
             remaining = float(np.linalg.norm(goal_xy - p))
             speed = push_speed(self.speed, remaining)
@@ -245,6 +267,6 @@ class PushOracle:
             n = float(np.linalg.norm(step))
             limit = speed + self.speed.lunge  # never lunge into the block much faster than the push
             return (step if n <= limit else step / n * limit).astype(np.float32)
-        staging = p - d * (reach + STAGING_GAP_M)
+        staging = p - d * (reach + self.staging_gap)
         obstacles = self._effector_obstacles(state, protected)
         return self._move_to(state, staging, obstacles, self.speed.free).astype(np.float32)

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from tasks.language_table.env import make_env
-from tasks.language_table.oracle import PushOracle
+from tasks.language_table.oracle import PUSHER_RADIUS_M, PushOracle, bounding_radius
 from tasks.language_table.path_planning import GridPlanner, next_waypoint, segment_distance
 
 
@@ -128,3 +128,44 @@ def test_original_slowdown_table():
     assert push_speed(original, 0.03) == pytest.approx(0.035 * 0.3)
     assert push_speed(original, 0.01) == pytest.approx(0.035 * 0.2)
     assert push_speed(SPEEDS["fast"], 0.5) == pytest.approx(0.03)
+
+
+def _first_approach_gap(env, oracle, seed):
+    """The closest the pusher's edge comes to a block's bounding circle on its way to the first
+    push (from step 2, past where it starts); None when it starts on a push line."""
+    travelling = []
+    move_to = oracle._move_to
+    oracle._move_to = lambda *a, **k: travelling.append(True) or move_to(*a, **k)
+    obs, info = env.reset(seed=seed)
+    oracle.reset(obs, info)
+    gaps = []
+    for step in range(200):
+        state = oracle._state()
+        before = len(travelling)
+        action = oracle.act(obs)
+        if len(travelling) == before:   # the push branch: the approach is over
+            break
+        if step >= 2:
+            gaps.append(min(np.linalg.norm(state.effector_xy - state.xy(b)) - bounding_radius(b)
+                            - PUSHER_RADIUS_M for b in state.blocks_on_table))
+        obs, *_ = env.step(action)
+    return min(gaps) if gaps else None
+
+
+def test_wider_clearance_keeps_the_approach_farther_from_blocks_and_still_solves():
+    """``clearance=0.025``: on its way to the first push the pusher keeps about 0.025 from
+    the blocks' circles where the default keeps about 0.01, and the episodes still succeed."""
+    env = make_env("block4", "b2b", image_size=None)
+    medians = {}
+    for clearance in (0.01, 0.025):
+        gaps = [_first_approach_gap(env, PushOracle(env, clearance=clearance), seed)
+                for seed in range(6)]
+        medians[clearance] = float(np.median([g for g in gaps if g is not None]))
+        solved = sum(_episode(env, PushOracle(env, clearance=clearance), seed)["success"]
+                     for seed in range(4))
+        assert solved >= 3, (clearance, solved)
+    assert medians[0.025] > medians[0.01] + 0.01, medians
+    assert medians[0.025] > 0.02, medians
+    for bad in ("wide", -0.01, 0.2):
+        with pytest.raises(ValueError, match=r"clearance must be a number of metres in \[0, 0.05\]"):
+            PushOracle(env, clearance=bad)
