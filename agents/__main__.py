@@ -132,6 +132,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", required=True, help="run folder: checkpoint, logs, pictures")
     p.add_argument("--val-latents", help="validation latents (default: hold out 10%%)")
     p.add_argument("--slot-checkpoint", help="stage-1 model, to decode frames in validation")
+    p.add_argument("--idm", help="a frozen IDM checkpoint of the same latents: its actions on "
+                                 "the denoised slots are held to the dataset's (weight: --set "
+                                 "idm_weight=..., default 0.1; not in SlotDiT)")
     p.add_argument("--init", help="fine-tune: start from this SlotDiT checkpoint's weights, "
                                   "architecture and diffusion settings (--set overrides these)")
     p.add_argument("--steps", type=int, help="training steps (default 4000)")
@@ -345,6 +348,8 @@ def main(argv: list[str] | None = None) -> int:
             groups[owner[0]][key] = value
         if args.steps:
             groups[TrainConfig]["steps"] = args.steps
+        if args.idm:
+            groups[TrainConfig]["idm"] = args.idm
         try:
             if args.init:                     # the init's architecture and diffusion recipe
                 cfg, dcfg = _init_configs(args.init, args.preset, groups[DiTConfig],

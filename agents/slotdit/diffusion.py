@@ -114,6 +114,10 @@ class Diffusion:
                          self.alphas_cumprod[k.clamp(min=0).cpu()].to(k.device))
         return ab.to(like.dtype).view(*k.shape, *([1] * (like.ndim - k.ndim)))
 
+    def alpha_bar(self, k: torch.Tensor) -> torch.Tensor:
+        """alpha-bar at levels k (any shape; k < 0 -> 1), float32."""
+        return self._ab(k, torch.zeros((), dtype=torch.float32))
+
     def snr(self, k: torch.Tensor) -> torch.Tensor:
         ab = self.alphas_cumprod[k.cpu()]
         return (ab / (1 - ab).clamp(min=1e-20)).float()
@@ -141,6 +145,14 @@ class Diffusion:
         """Independent uniform levels per (sample, frame), weighted v-MSE over everything
         (with ``shared_level_prob``: some samples' frames share one level; with
         ``context_prob``: some samples start with clean history frames)."""
+        return self.loss_terms(model, x0, text, text_mask, null, generator)[0]
+
+    def loss_terms(self, model: ModelFn, x0: torch.Tensor, text: torch.Tensor,
+                   text_mask: torch.Tensor, null: torch.Tensor | None = None,
+                   generator: torch.Generator | None = None,
+                   ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """``loss``'s weighted v-MSE, with the network's estimate of the clean frames
+        (B, T, S, D) and the levels (B, T) it was made at, for terms on the estimate."""
         b, t = x0.shape[:2]
         k = torch.randint(0, self.cfg.steps, (b, t), generator=generator)
         if self.cfg.shared_level_prob > 0:
@@ -157,7 +169,8 @@ class Diffusion:
         v = model(xk, k, text, text_mask, null)
         w = fused_snr_weights(self.snr(k), self.cfg.snr_clip, self.cfg.cum_snr_decay).to(x0)
         err = (v - self.v_target(x0, k, noise)) ** 2
-        return (w.view(b, t, *([1] * (x0.ndim - 2))) * err).mean()
+        loss = (w.view(b, t, *([1] * (x0.ndim - 2))) * err).mean()
+        return loss, self.x0_from_v(xk, k, v), k
 
     # -- sampling --------------------------------------------------------------------------------
     def ddim_step(self, x: torch.Tensor, v: torch.Tensor, k: torch.Tensor, k_next: torch.Tensor,

@@ -12,6 +12,10 @@ decoded true slots and a picture of predicted vs true frames.
 The diffusion runs on the latents mapped by ``agents.slotdit.latent_norm`` (``latent_norm``
 in the training config): one scalar to unit variance (``scale``, the default) or PCA
 whitening (``whiten``), fitted on the training latents and stored in the checkpoint.
+
+With ``idm`` set (``--idm``), a frozen IDM reads the DiT's denoised slots and its actions are
+held to the dataset's, a term added with weight ``idm_weight``
+(``agents.slotdit.idm_consistency``; a departure from SlotDiT, recorded in the config).
 """
 
 from __future__ import annotations
@@ -27,6 +31,7 @@ import torch
 from agents import checkpoint as ckpt
 from agents.config import ConfigMixin
 from agents.slotdit.diffusion import Diffusion, DiffusionConfig
+from agents.slotdit.idm_consistency import IDMConsistency
 from agents.slotdit.latent_norm import LatentNorm
 from agents.slotdit.latents import Latents, latent_files
 from agents.slotdit.model import DiTConfig, SlotDiT, deepen_state
@@ -51,8 +56,15 @@ class TrainConfig(ConfigMixin):
     val_sampling_steps: int = 10     # DDIM steps in validation rollouts (sampling uses 50)
     latent_norm: str = "scale"       # "scale" or "whiten" (agents.slotdit.latent_norm)
     latent_gain: float = 1.0         # the map times this (an SNR shift by its square)
+    # A frozen IDM checkpoint ("": none) whose actions on the DiT's denoised slots are held to
+    # the dataset's, times ``idm_weight`` (agents.slotdit.idm_consistency; not in SlotDiT)
+    idm: str = ""
+    idm_weight: float = 0.1
     seed: int = 0
 
+    def __post_init__(self) -> None:
+        if not self.idm_weight >= 0:
+            raise ValueError(f"idm_weight must be >= 0, got {self.idm_weight}")
 
 
 class TextCache:
@@ -263,8 +275,9 @@ def train_slotdit(latents: str | Path | list[str | Path], out: str | Path, cfg: 
     init_fact = None if init is None else ckpt.init_fact(init, init_meta)
     if (out / ckpt.CONFIG).exists():
         meta = ckpt.read_config(out, KIND)
-        if meta["config"] != asdict(cfg) or meta.get("train", {}) | {"steps": tcfg.steps} != \
-                asdict(tcfg):
+        # fields added since a run began take their defaults
+        theirs = asdict(TrainConfig()) | meta.get("train", {}) | {"steps": tcfg.steps}
+        if meta["config"] != asdict(cfg) or theirs != asdict(tcfg):
             raise ValueError(f"{out} holds a SlotDiT run with another config; use a new --out")
         if meta.get("init") != init_fact:
             raise ValueError(f"{out} holds a SlotDiT run started from {meta.get('init')}, not "
@@ -297,6 +310,10 @@ def train_slotdit(latents: str | Path | list[str | Path], out: str | Path, cfg: 
                           lambda st: deepen_state(st, init_depth, cfg.depth))
     ema = copy.deepcopy(net).requires_grad_(False)
     diffusion = Diffusion(dcfg)
+    consistency = None
+    if tcfg.idm and tcfg.idm_weight > 0:
+        consistency = IDMConsistency.load(tcfg.idm, lat.spec, int(lat.actions.shape[1]), norm,
+                                          diffusion)
     opt = torch.optim.AdamW(net.parameters(), lr=tcfg.lr, weight_decay=0.0)
     step, wall = 0, 0.0
     state = ckpt.load_train_state(out)
@@ -332,16 +349,24 @@ def train_slotdit(latents: str | Path | list[str | Path], out: str | Path, cfg: 
         lr = lr_at(tcfg, step)
         for g in opt.param_groups:
             g["lr"] = lr
-        loss = diffusion.loss(net, x0, tok, mask, null, gen)
+        loss, x0_pred, k = diffusion.loss_terms(net, x0, tok, mask, null, gen)
+        total, logs = loss, {}
+        if consistency is not None:        # the action between frames a and a + 1 is row a's
+            acts = torch.stack([train.actions[int(train.offsets[e]) + st:
+                                              int(train.offsets[e]) + st + cfg.window - 1]
+                                for e, st in pick])
+            idm_loss = consistency.loss(x0_pred, k, acts)
+            total = loss + tcfg.idm_weight * idm_loss
+            logs["idm_loss"] = float(idm_loss.detach())
         opt.zero_grad(set_to_none=True)
-        loss.backward()
+        total.backward()
         torch.nn.utils.clip_grad_norm_(net.parameters(), tcfg.grad_clip)
         opt.step()
         with torch.no_grad():
             decay = min(tcfg.ema_decay, (1 + step) / (10 + step))
             for pe, pn in zip(ema.parameters(), net.parameters()):
                 pe.lerp_(pn, 1 - decay)
-        return {"lr": lr, "loss": float(loss.detach())}
+        return {"lr": lr, "loss": float(loss.detach()), **logs}
 
     def do_validate(step: int) -> dict[str, Any]:
         ema.eval()
@@ -359,7 +384,7 @@ def train_slotdit(latents: str | Path | list[str | Path], out: str | Path, cfg: 
     return run_loop(out, "train-slotdit",
                     Schedule(tcfg.steps, val_every, ckpt_every, log_every, max_minutes),
                     train_step, do_validate, checkpoint, start=(step, wall),
-                    train_fields=["lr", "loss"],
+                    train_fields=["lr", "loss"] + (["idm_loss"] if consistency else []),
                     val_fields=["mse", "mse_matched", "mse_static", *horizons, "psnr", "ssim"],
                     describe=lambda r: ", ".join(f"{k} {v:.4f}" for k, v in r.items()
                                                  if k.startswith(("mse", "psnr"))),

@@ -1,0 +1,94 @@
+"""An IDM-consistency term for SlotDiT training: a frozen inverse dynamics model reads the
+DiT's denoised slots, and its actions are compared with the actions really taken.
+
+The diffusion loss weighs every slot direction alike, but the IDM reads only a few of them
+(in the image slot model's latents, directions holding 9% of the variance carry 81% of what
+it reads; ``bench/latent_directions.py``). This term puts the predictor's effort where the
+agent needs it. For a training window it takes the DiT's estimate of the clean frames,
+``x0 = sqrt(ab) x_k - sqrt(1 - ab) v``, maps it back to slot space, and feeds each consecutive
+pair to the IDM. The error is taken in the IDM's standardised action units, against the
+dataset's action between the two frames. Each pair is weighted by ``ab_t * ab_{t+1}``, the
+signal fraction of both frames, so a pair counts fully when both frames are nearly clean (as
+in sampling's last steps and against clean history) and hardly at all at pure noise. At pure
+noise the estimate is the posterior mean, whose actions need not be the taken one. Pairs of
+weight under ``MIN_WEIGHT``, and pairs of two frames the DiT was given clean (nothing to
+denoise), are left out: the IDM costs about as much as the DiT per pair, and they carry
+little. Only the DiT learns; the IDM's weights stay as they are.
+
+Not in SlotDiT (the paper trains the predictor and the IDM separately); a departure named as
+such in the run's config (``train.idm``, ``train.idm_weight``).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from agents import checkpoint as ckpt
+from agents.idm.model import InverseDynamics
+from agents.slotdit.diffusion import Diffusion
+from agents.slotdit.latent_norm import LatentNorm
+
+# what an IDM's latents must share with the DiT's (where either records it)
+SPEC_KEYS = ("representation", "names", "slot_checkpoint", "num_slots", "slot_dim")
+MIN_WEIGHT = 0.25
+
+
+class IDMConsistency:
+    def __init__(self, idm: InverseDynamics, norm: LatentNorm, diffusion: Diffusion) -> None:
+        if idm.cfg.frames != 2:
+            raise ValueError(f"the IDM-consistency term needs an IDM of 2 frames, this one "
+                             f"reads {idm.cfg.frames}")
+        self.idm = idm.eval().requires_grad_(False)
+        self.norm = norm
+        self.diffusion = diffusion
+
+    @classmethod
+    def load(cls, folder: str | Path, spec: dict[str, Any], action_dim: int, norm: LatentNorm,
+             diffusion: Diffusion) -> "IDMConsistency":
+        """The IDM in ``folder``, checked against the DiT's latents: the same slot model (or
+        state layout) and action size, and consecutive frame pairs."""
+        from agents.idm.train import load_idm
+
+        meta = ckpt.read_config(folder, "idm")
+        theirs = meta.get("latents", {})
+        for key in SPEC_KEYS:
+            if key in theirs or key in spec:
+                if theirs.get(key) != spec.get(key):
+                    raise ckpt.CheckpointError(
+                        f"--idm {folder} was trained on latents with {key} "
+                        f"{theirs.get(key)!r}; the DiT's latents have {spec.get(key)!r}")
+        if meta.get("pairs", "consecutive") != "consecutive" or spec.get("frame_stride", 1) != 1:
+            raise ckpt.CheckpointError(
+                f"--idm {folder} reads {meta.get('pairs')!r} pairs and the latents have frame "
+                f"stride {spec.get('frame_stride', 1)}; the IDM-consistency term needs "
+                f"consecutive frames (LanguageTable)")
+        idm = load_idm(folder)
+        if idm.cfg.action_dim != action_dim:
+            raise ckpt.CheckpointError(f"--idm {folder} predicts {idm.cfg.action_dim}-D "
+                                       f"actions; the latents hold {action_dim}-D actions")
+        return cls(idm, norm, diffusion)
+
+    def pair_weights(self, k: torch.Tensor) -> torch.Tensor:
+        """(B, T) levels -> (B, T - 1) weights ``ab_t * ab_{t+1}``."""
+        ab = self.diffusion.alpha_bar(k)
+        return ab[:, :-1] * ab[:, 1:]
+
+    def loss(self, x0_pred: torch.Tensor, k: torch.Tensor, actions: torch.Tensor
+             ) -> torch.Tensor:
+        """Denoised windows (B, T, S, D) in diffusion space at levels k (B, T), and the
+        actions between their frames (B, T - 1, A) -> the weighted squared error of the IDM's
+        standardised actions, summed over the pairs kept and divided by all B (T - 1)."""
+        w = self.pair_weights(k)
+        keep = (w >= MIN_WEIGHT) & ~((k[:, :-1] <= 0) & (k[:, 1:] <= 0))
+        if not keep.any():
+            return x0_pred.sum() * 0.0
+        x = self.norm.decode(x0_pred)
+        b, t = keep.nonzero(as_tuple=True)
+        pairs = torch.stack([x[b, t], x[b, t + 1]], 1)                       # (P, 2, S, D)
+        got = self.idm.normalised(pairs)[:, 0]
+        want = (actions[b, t] - self.idm.action_mean) / self.idm.action_std
+        err = ((got - want.to(got)) ** 2).mean(-1)
+        return (w[b, t].to(err) * err).sum() / w.numel()
