@@ -74,7 +74,7 @@ def test_the_term_trains_the_dit_towards_the_actions_taken(state_idm):
         opt.zero_grad()
         loss.backward()
         opt.step()
-        losses.append(float(loss))
+        losses.append(float(loss.detach()))
     assert losses[0] > 0 and losses[-1] < 0.3 * losses[0], losses[::10]
     assert all(torch.equal(before[n], p) for n, p in cons.idm.state_dict().items())
     assert all(p.grad is None for p in cons.idm.parameters())
