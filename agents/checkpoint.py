@@ -132,12 +132,19 @@ def read_init(init: str | Path, kind: str, config: dict[str, Any], spec: dict[st
     if diff:
         raise CheckpointError(f"--init {init} is another architecture: " + ", ".join(
             f"{k} {meta['config'].get(k)!r} there, {config[k]!r} here" for k in diff))
+    check_latents(f"--init {init}", meta, spec, keys)
+    return meta
+
+
+def check_latents(what: str, meta: dict[str, Any], spec: dict[str, Any], keys: tuple[str, ...],
+                  ours: str = "these") -> None:
+    """Refuse a checkpoint (``meta``, named ``what``) trained on latents whose spec differs
+    from ``spec`` on ``keys``."""
     theirs = meta.get("latents", {})
     for key in keys:
         if theirs.get(key) != spec.get(key):
-            raise CheckpointError(f"--init {init} was trained on latents with {key} "
-                                  f"{theirs.get(key)!r}; these have {spec.get(key)!r}")
-    return meta
+            raise CheckpointError(f"{what} was trained on latents with {key} "
+                                  f"{theirs.get(key)!r}; {ours} have {spec.get(key)!r}")
 
 
 def init_fact(init: str | Path, meta: dict[str, Any]) -> dict[str, Any]:

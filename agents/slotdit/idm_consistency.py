@@ -12,8 +12,8 @@ signal fraction of both frames, so a pair counts fully when both frames are near
 in sampling's last steps and against clean history) and hardly at all at pure noise. At pure
 noise the estimate is the posterior mean, whose actions need not be the taken one. Pairs of
 weight under ``MIN_WEIGHT``, and pairs of two frames the DiT was given clean (nothing to
-denoise), are left out: the IDM costs about as much as the DiT per pair, and they carry
-little. Only the DiT learns; the IDM's weights stay as they are.
+denoise), are left out: they carry little, and the IDM takes about a third of a training
+step even without them. Only the DiT learns; the IDM's weights stay as they are.
 
 Not in SlotDiT (the paper trains the predictor and the IDM separately); a departure named as
 such in the run's config (``train.idm``, ``train.idm_weight``).
@@ -31,7 +31,7 @@ from agents.idm.model import InverseDynamics
 from agents.slotdit.diffusion import Diffusion
 from agents.slotdit.latent_norm import LatentNorm
 
-# what an IDM's latents must share with the DiT's (where either records it)
+# what an IDM's latents must share with the DiT's
 SPEC_KEYS = ("representation", "names", "slot_checkpoint", "num_slots", "slot_dim")
 MIN_WEIGHT = 0.25
 
@@ -53,13 +53,7 @@ class IDMConsistency:
         from agents.idm.train import load_idm
 
         meta = ckpt.read_config(folder, "idm")
-        theirs = meta.get("latents", {})
-        for key in SPEC_KEYS:
-            if key in theirs or key in spec:
-                if theirs.get(key) != spec.get(key):
-                    raise ckpt.CheckpointError(
-                        f"--idm {folder} was trained on latents with {key} "
-                        f"{theirs.get(key)!r}; the DiT's latents have {spec.get(key)!r}")
+        ckpt.check_latents(f"--idm {folder}", meta, spec, SPEC_KEYS, "the DiT's latents")
         if meta.get("pairs", "consecutive") != "consecutive" or spec.get("frame_stride", 1) != 1:
             raise ckpt.CheckpointError(
                 f"--idm {folder} reads {meta.get('pairs')!r} pairs and the latents have frame "
