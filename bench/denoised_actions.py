@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from agents.control.slotdit_agent import plan_actions
 from agents.idm.train import load_idm
 from agents.slotdit.latents import Latents
 from agents.slotdit.train import TextCache, _windows, load_predictor
@@ -40,8 +41,7 @@ def denoised_errors(pred, idm, lat: Latents, windows: int, seed: int) -> dict[st
     want = (acts - idm.action_mean) / idm.action_std
     tok, mask = TextCache(pred.text, lat.instructions)([lat.instructions[e] for e, _ in pick])
     def errors(x: torch.Tensor) -> dict[str, float]:       # slot-space windows -> errors
-        got = idm.normalised(torch.stack([x[:, :-1], x[:, 1:]], 2).flatten(0, 1))
-        err = ((got.view(windows, win - 1, -1) - want) ** 2).mean(-1)
+        err = ((plan_actions(idm.normalised, x[:, 0], x[:, 1:]) - want) ** 2).mean(-1)
         return {"first": round(float(err[:, 0].mean()), 4), "all": round(float(err.mean()), 4)}
 
     out = {"true slots": errors(pred.norm.decode(z))}
@@ -69,8 +69,8 @@ def main() -> None:
     res = {}
     for folder in args.predictor:
         res[folder] = denoised_errors(load_predictor(folder), idm, lat, args.windows, args.seed)
-        print(folder, " | ".join(f"{'k' + k if k.isdigit() else k}: first {v['first']:.3f}, all {v['all']:.3f}"
-                                 for k, v in res[folder].items()))
+        print(folder, " | ".join(f"{'k' + k if k.isdigit() else k}: first {v['first']:.3f}, "
+                                 f"all {v['all']:.3f}" for k, v in res[folder].items()))
     record = {"latents": args.latents, "idm": args.idm, "windows": args.windows,
               "seed": args.seed, "levels": list(LEVELS), "predictors": res,
               "machine": f"{platform.machine()}, torch {torch.__version__}",

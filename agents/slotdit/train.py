@@ -339,9 +339,8 @@ def train_slotdit(latents: str | Path | list[str | Path], out: str | Path, cfg: 
     def train_step(step: int) -> dict[str, float]:
         rng = np.random.default_rng([tcfg.seed, step])
         pick = windows[rng.integers(0, len(windows), tcfg.batch_size)]
-        x0 = torch.stack([train.slots[int(train.offsets[e]) + st:
-                                      int(train.offsets[e]) + st + cfg.window]
-                          for e, st in pick])
+        starts = [int(train.offsets[e]) + st for e, st in pick]
+        x0 = torch.stack([train.slots[s:s + cfg.window] for s in starts])
         x0 = norm.encode(x0)
         tok, mask = cache([train.instructions[e] for e, _ in pick])
         null = torch.from_numpy(rng.random(tcfg.batch_size) < tcfg.text_dropout)
@@ -352,9 +351,7 @@ def train_slotdit(latents: str | Path | list[str | Path], out: str | Path, cfg: 
         loss, x0_pred, k = diffusion.loss_terms(net, x0, tok, mask, null, gen)
         total, logs = loss, {}
         if consistency is not None:        # the action between frames a and a + 1 is row a's
-            acts = torch.stack([train.actions[int(train.offsets[e]) + st:
-                                              int(train.offsets[e]) + st + cfg.window - 1]
-                                for e, st in pick])
+            acts = torch.stack([train.actions[s:s + cfg.window - 1] for s in starts])
             idm_loss = consistency.loss(x0_pred, k, acts)
             total = loss + tcfg.idm_weight * idm_loss
             logs["idm_loss"] = float(idm_loss.detach())
