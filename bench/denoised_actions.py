@@ -38,7 +38,7 @@ def denoised_errors(pred, idm, lat: Latents, windows: int, seed: int) -> dict[st
     starts = [int(lat.offsets[e]) + s for e, s in pick]
     z = pred.norm.encode(torch.stack([lat.slots[s:s + win] for s in starts]))
     acts = torch.stack([lat.actions[s:s + win - 1] for s in starts])
-    want = (acts - idm.action_mean) / idm.action_std
+    want = idm.standardised(acts)
     tok, mask = TextCache(pred.text, lat.instructions)([lat.instructions[e] for e, _ in pick])
     def errors(x: torch.Tensor) -> dict[str, float]:       # slot-space windows -> errors
         err = ((plan_actions(idm.normalised, x[:, 0], x[:, 1:]) - want) ** 2).mean(-1)

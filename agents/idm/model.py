@@ -88,7 +88,10 @@ class InverseDynamics(nn.Module):
         """(B, N, S, D) -> actions (B, N - 1, A) in the dataset's units."""
         return self.normalised(slots) * self.action_std + self.action_mean
 
+    def standardised(self, actions: torch.Tensor) -> torch.Tensor:
+        """Actions in the dataset's units -> the standardised units ``normalised`` gives."""
+        return (actions - self.action_mean) / self.action_std
+
     def loss(self, slots: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
         """MSE in standardised units; ``actions`` (B, N - 1, A)."""
-        target = (actions - self.action_mean) / self.action_std
-        return F.mse_loss(self.normalised(slots), target)
+        return F.mse_loss(self.normalised(slots), self.standardised(actions))

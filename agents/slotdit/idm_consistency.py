@@ -83,6 +83,6 @@ class IDMConsistency:
         b, t = keep.nonzero(as_tuple=True)
         pairs = torch.stack([x[b, t], x[b, t + 1]], 1)                       # (P, 2, S, D)
         got = self.idm.normalised(pairs)[:, 0]
-        want = (actions[b, t] - self.idm.action_mean) / self.idm.action_std
+        want = self.idm.standardised(actions[b, t])
         err = ((got - want.to(got)) ** 2).mean(-1)
         return (w[b, t].to(err) * err).sum() / w.numel()
