@@ -120,6 +120,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--frame-stride", type=int, default=1,
                    help="keep every K-th frame of each episode (and its last), e.g. for a "
                         "CLIPort predictor; the IDM's latents keep every frame")
+    p.add_argument("--rest-frames", type=int, default=0,
+                   help="append N copies of each episode's last (settled) frame, after the "
+                        "stride, so that every episode gives training windows, also from its "
+                        "last pick-and-place (CLIPort's predictor); the IDM's latents keep none")
     p.add_argument("--max-episodes", type=int)
     p.add_argument("--seed", type=int, default=0)
     _run_options(p, progress=False)
@@ -167,9 +171,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--batch-size", type=int, default=64)
     p.add_argument("--lr", type=float, default=1e-4)
     p.add_argument("--val-every", type=int, default=500)
-    p.add_argument("--pairs", default="auto", choices=["auto", "consecutive", "first_last"],
+    p.add_argument("--pairs", default="auto",
+                   choices=["auto", "consecutive", "first_last", "first_ahead"],
                    help="frame pairs: consecutive (LanguageTable), first and last of each "
-                        "pick-and-place (CLIPort); auto picks by the action's size")
+                        "pick-and-place (CLIPort), or its first and the frame --ahead later "
+                        "(what CLIPort's open-loop agent reads); auto picks by the action's size")
+    p.add_argument("--ahead", type=int,
+                   help="with --pairs first_ahead: frames from a pick-and-place's first to the "
+                        "second frame of its pair (the agent's plan reach, e.g. 54)")
     p.add_argument("--max-minutes", type=float)
     _run_options(p)
 
@@ -306,6 +315,9 @@ def main(argv: list[str] | None = None) -> int:
 
         if args.state == bool(args.slots):
             raise SystemExit("give exactly one of --slots CHECKPOINT or --state")
+        if args.frame_stride < 1 or args.rest_frames < 0:
+            raise SystemExit(f"--frame-stride must be at least 1 (got {args.frame_stride}) and "
+                             f"--rest-frames at least 0 (got {args.rest_frames})")
         if args.state and args.encoding != "recurrent":
             raise SystemExit("--encoding applies to a slot model's slots, not to --state")
         if args.state:
@@ -326,6 +338,8 @@ def main(argv: list[str] | None = None) -> int:
                                encoding=args.encoding)
         if args.frame_stride != 1:
             lat = lat.strided(args.frame_stride)
+        if args.rest_frames:
+            lat = lat.rested(args.rest_frames)
         path = lat.save(args.out)
         print(f"{lat.num_episodes} episodes, {len(lat.slots)} frames of "
               f"{tuple(lat.slots.shape[1:])} {lat.spec['representation']} latents -> {path}")
@@ -375,10 +389,12 @@ def main(argv: list[str] | None = None) -> int:
     if args.command == "train-idm":
         from agents.idm.train import train_idm
 
+        if (args.pairs == "first_ahead") != (args.ahead is not None):
+            raise SystemExit("--ahead N goes with --pairs first_ahead, and it needs one")
         result = train_idm(args.latents, args.out, None, args.steps, args.batch_size, args.lr,
                            val_latents=args.val_latents, val_every=args.val_every,
                            progress=not args.no_progress, max_minutes=args.max_minutes,
-                           pairs=args.pairs, init=args.init)
+                           pairs=args.pairs, init=args.init, ahead=args.ahead)
         print(json.dumps(result, indent=2, default=str))
         return 0
 

@@ -118,6 +118,13 @@ class SlotDiTAgent:
             raise ValueError(f"closed-loop control applies one action per frame; the predictor "
                              f"was trained on every {stride}th frame")
         self.generated = -(-cfg.horizon // stride)
+        # an IDM of (first, ``ahead`` frames later) pairs reads plans that reach that far
+        ahead = getattr(idm, "pairing", {}).get("ahead")
+        if cfg.mode == "open" and ahead is not None and ahead != self.generated * stride:
+            raise ValueError(f"the IDM reads frames {ahead} apart; this plan's last frame is "
+                             f"{self.generated * stride} ahead ({self.generated} generated every "
+                             f"{stride}th frame for horizon {cfg.horizon}); set horizon so that "
+                             f"they agree")
         self.seed = int(seed)
         self.generator = torch.Generator()
         self.timings = Timings()

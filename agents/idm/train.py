@@ -7,6 +7,11 @@ Pairs (``pairs``):
 - ``first_last`` (CLIPort): the first frame of each pick-and-place (the rows carrying one
   action value) and the frame after it, where the place has settled (the next one's first, or
   the episode's final row), with that action (pick + place; the model standardises it).
+- ``first_ahead`` (CLIPort, as the open-loop agent reads its plans): the first frame of each
+  pick-and-place and the frame ``ahead`` frames later (the episode's final row where that is
+  past the end: the settled scene rests), with that action. The agent's IDM reads (current,
+  the plan's last frame), ``horizon`` frames ahead, whether or not the place has settled
+  there and the next pick begun; ``first_last`` pairs never show it either.
 - ``auto``: ``first_last`` when the action has 6 or more values (CLIPort's pick and place),
   else ``consecutive``.
 
@@ -31,7 +36,7 @@ from agents.training_loop import Schedule, run_loop
 KIND = "idm"
 
 
-PAIRS = ("auto", "consecutive", "first_last")
+PAIRS = ("auto", "consecutive", "first_last", "first_ahead")
 
 
 def resolve_pairs(pairs: str, action_dim: int) -> str:
@@ -42,8 +47,13 @@ def resolve_pairs(pairs: str, action_dim: int) -> str:
     return pairs
 
 
-def transitions(lat: Latents, pairs: str = "consecutive") -> np.ndarray:
+def transitions(lat: Latents, pairs: str = "consecutive", ahead: int | None = None) -> np.ndarray:
     """(K, 2) global frame indices (a, b) of the IDM's input frames; the action is row a's."""
+    if (pairs == "first_ahead") != (ahead is not None):
+        raise ValueError(f"first_ahead pairs need ahead (frames), and only they take it; got "
+                         f"pairs {pairs!r}, ahead {ahead!r}")
+    if ahead is not None and ahead < 1:
+        raise ValueError(f"ahead must be at least 1 frame, got {ahead}")
     rows = []
     for e in range(lat.num_episodes):
         lo, hi = int(lat.offsets[e]), int(lat.offsets[e + 1])
@@ -56,8 +66,10 @@ def transitions(lat: Latents, pairs: str = "consecutive") -> np.ndarray:
         acts = lat.actions[lo:hi].numpy()
         starts = np.r_[0, np.flatnonzero(np.any(acts[1:] != acts[:-1], axis=1)) + 1]
         # a run's first frame, and the first frame after it: where its place has settled
-        # (the episode's last row, after the last place, starts no pair)
-        rows.append(np.stack([starts[:-1], starts[1:]], 1) + lo)
+        # (the episode's last row, after the last place, starts no pair); or ``ahead`` later
+        first = starts[:-1]
+        later = starts[1:] if ahead is None else np.minimum(first + ahead, hi - lo - 1)
+        rows.append(np.stack([first, later], 1) + lo)
     if not rows:
         raise ValueError("no episode has two frames to pair")
     return np.concatenate(rows)
@@ -71,8 +83,9 @@ def batch(lat: Latents, idx: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
 
 @torch.no_grad()
 def evaluate(model: InverseDynamics, lat: Latents, mean_action: torch.Tensor,
-             pairs: str = "consecutive", chunk: int = 512) -> dict[str, float]:
-    idx = transitions(lat, pairs)
+             pairs: str = "consecutive", chunk: int = 512,
+             ahead: int | None = None) -> dict[str, float]:
+    idx = transitions(lat, pairs, ahead)
     err, base = [], []
     for i in range(0, len(idx), chunk):
         slots, actions = batch(lat, idx[i:i + chunk])
@@ -95,6 +108,8 @@ def load_idm(folder: str | Path) -> InverseDynamics:
         cfg = IDMConfig.from_dict(meta["config"])
     model = InverseDynamics(cfg)
     ckpt.load_weights(folder, model)
+    # which frames it reads: the open-loop agent checks its plans' reach against ``ahead``
+    model.pairing = {"pairs": meta.get("pairs", "consecutive"), "ahead": meta.get("ahead")}
     return model.eval()
 
 
@@ -112,7 +127,8 @@ def train_idm(latents: str | Path | list[str | Path], out: str | Path,
               lr: float = 1e-4, grad_clip: float = 0.05,
               val_latents: str | Path | list[str | Path] | None = None, val_every: int = 500,
               seed: int = 0, progress: bool = True, max_minutes: float | None = None,
-              pairs: str = "auto", init: str | Path | None = None) -> dict[str, Any]:
+              pairs: str = "auto", init: str | Path | None = None,
+              ahead: int | None = None) -> dict[str, Any]:
     """Train (or, with ``init``, fine-tune) an IDM. ``latents`` may be several files, e.g. the
     dataset's true latents and ``imagine-latents`` plans made from them; transitions are drawn
     uniformly from all of them. Without ``val_latents`` the last 10% of each file's episodes are
@@ -134,7 +150,7 @@ def train_idm(latents: str | Path | list[str | Path], out: str | Path,
     cfg = (cfg or IDMConfig()).with_(num_slots=s, slot_dim=d, action_dim=lat.actions.shape[1])
     torch.manual_seed(seed)
     model = InverseDynamics(cfg)
-    idx = transitions(train, pairs)
+    idx = transitions(train, pairs, ahead)
     model.set_action_stats(train.actions[torch.as_tensor(idx[:, 0])])
     init_fact = _init_from(model, init, lat.spec) if init is not None else None
     mean_action = train.actions[torch.as_tensor(idx[:, 0])].mean(0)
@@ -144,9 +160,11 @@ def train_idm(latents: str | Path | list[str | Path], out: str | Path,
     if state is not None:
         done = ckpt.read_config(out, KIND)
         done_pairs = done.get("pairs", "consecutive")
-        if done_pairs != pairs:
-            raise ValueError(f"{out} holds an IDM trained on {done_pairs} pairs, not {pairs}; "
-                             f"use a new --out")
+        if (done_pairs, done.get("ahead")) != (pairs, ahead):
+            name = lambda p, a: p if a is None else f"{p} (ahead {a})"  # noqa: E731
+            raise ValueError(f"{out} holds an IDM trained on "
+                             f"{name(done_pairs, done.get('ahead'))} pairs, not "
+                             f"{name(pairs, ahead)}; use a new --out")
         if done.get("init") != init_fact:
             raise ValueError(f"{out} was fine-tuned from another init than {init}; use a new "
                              f"--out")
@@ -156,7 +174,8 @@ def train_idm(latents: str | Path | list[str | Path], out: str | Path,
     facts = {"latents_file": ",".join(map(str, files)),
              "val_latents_file": (",".join(map(str, vfiles)) if val_latents is not None
                                   else "held out"),
-             "pairs": pairs, "train_transitions": int(len(idx)), "lr": lr, "batch_size": batch_size,
+             "pairs": pairs, **({"ahead": ahead} if ahead is not None else {}),
+             "train_transitions": int(len(idx)), "lr": lr, "batch_size": batch_size,
              "grad_clip": grad_clip, "seed": seed,
              **({"init": init_fact} if init_fact else {})}
 
@@ -172,7 +191,7 @@ def train_idm(latents: str | Path | list[str | Path], out: str | Path,
 
     def validate(step: int) -> dict[str, Any]:
         model.eval()
-        scores = evaluate(model, val, mean_action, pairs)
+        scores = evaluate(model, val, mean_action, pairs, ahead=ahead)
         model.train()
         return scores
 

@@ -130,6 +130,24 @@ class Latents:
         return Latents(self.slots[idx], offsets, self.actions[idx], self.effector[idx],
                        list(self.instructions), spec)
 
+    def rested(self, frames: int) -> "Latents":
+        """Each episode followed by ``frames`` copies of its last frame (the settled scene at
+        rest, with that row's action); the spec records ``rest_frames``. Training windows only
+        start where a whole window fits, so without them an episode shorter than a window
+        gives none, and no window starts at the last pick-and-place of an episode: the very
+        plan CLIPort's open loop makes from it."""
+        if frames < 0:
+            raise ValueError(f"rest frames must be at least 0, got {frames}")
+        rows, lengths = [], []
+        for e in range(self.num_episodes):
+            lo, hi = int(self.offsets[e]), int(self.offsets[e + 1])
+            rows.append(np.r_[np.arange(lo, hi), np.full(frames, hi - 1)])
+            lengths.append(hi - lo + frames)
+        idx = torch.as_tensor(np.concatenate(rows))
+        spec = {**self.spec, "rest_frames": int(self.spec.get("rest_frames", 0)) + frames}
+        return Latents(self.slots[idx], episode_offsets(lengths), self.actions[idx],
+                       self.effector[idx], list(self.instructions), spec)
+
     @classmethod
     def concat(cls, parts: list["Latents"]) -> "Latents":
         """The episodes of several latents files of one slot layout, in order; the first's

@@ -83,6 +83,23 @@ def test_strided_latents_keep_every_kth_frame_and_the_last(cliport_dataset):
         lat.strided(0)
 
 
+def test_rest_frames_repeat_the_settled_scene_so_every_episode_gives_windows(cliport_dataset):
+    from agents.slotdit.train import _windows
+
+    sub = state_slots(cliport_dataset, progress=False).strided(6)
+    rest = sub.rested(9)
+    assert rest.spec["rest_frames"] == 9 and rest.spec["frame_stride"] == 6
+    for e in range(sub.num_episodes):
+        mine, theirs = rest.slots[rest.episode(e)], sub.slots[sub.episode(e)]
+        assert torch.equal(mine[:len(theirs)], theirs)
+        assert torch.equal(mine[len(theirs):], theirs[-1:].expand(9, -1, -1))
+        assert torch.equal(rest.actions[rest.episode(e)][-1], sub.actions[sub.episode(e)][-1])
+    # a window of 10 now starts at every strided frame, the last pick-and-place's too
+    assert len(_windows(rest, 10)) == len(sub.slots)
+    with pytest.raises(ValueError, match="at least 0"):
+        sub.rested(-1)
+
+
 @pytest.fixture(scope="module")
 def cliport_checkpoints(cliport_dataset, tmp_path_factory):
     torch.manual_seed(0)
@@ -145,3 +162,52 @@ def test_checkpoints_trained_on_another_split_of_the_task_are_not_zero_shot():
     meta = {"agent_checkpoints": {"cliport-seen": trained, "cliport-seen-val": trained,
                                   "cliport-unseen": trained}}
     assert trained_elsewhere(meta) == {"cliport-unseen": "cliport-seen-train"}
+
+
+def test_encode_latents_strides_and_rests_through_the_cli(cliport_dataset, tmp_path):
+    from agents.__main__ import main
+    from agents.slotdit.latents import Latents
+
+    out = tmp_path / "s6r9.safetensors"
+    assert main(["encode-latents", "--data", str(cliport_dataset), "--state", "--frame-stride",
+                 "6", "--rest-frames", "9", "--out", str(out), "--no-malloc-tuning"]) == 0
+    lat = Latents.load(out)
+    want = state_slots(cliport_dataset, progress=False).strided(6).rested(9)
+    assert torch.equal(lat.slots, want.slots) and lat.spec["rest_frames"] == 9
+    with pytest.raises(SystemExit, match="--rest-frames at least 0"):
+        main(["encode-latents", "--data", str(cliport_dataset), "--state", "--rest-frames",
+              "-2", "--out", str(tmp_path / "bad.safetensors"), "--no-malloc-tuning"])
+    assert not (tmp_path / "bad.safetensors").exists()
+
+
+def test_the_open_loop_agent_refuses_an_idm_that_reads_another_reach(cliport_dataset,
+                                                                     cliport_checkpoints,
+                                                                     tmp_path):
+    """An IDM of (first, N frames later) pairs reads only plans whose last frame is N ahead:
+    generated sets times the predictor's frame stride (4 here)."""
+    from agents.control.slotdit_agent import ControlConfig, SlotDiTAgent
+    from agents.idm.train import load_idm
+    from agents.slotdit.train import load_predictor
+
+    full = state_slots(cliport_dataset, progress=False).save(tmp_path / "state.safetensors")
+    train_idm(full, tmp_path / "idm8", IDMConfig(width=32, depth=1, heads=2, mlp=64), steps=2,
+              batch_size=4, val_every=2, progress=False, pairs="first_ahead", ahead=8)
+    idm, pred = load_idm(tmp_path / "idm8"), load_predictor(cliport_checkpoints / "dit")
+    observer = CLIPortStateObserver(pred.spec["num_slots"])
+    for horizon in (5, 8):                    # 2 sets of every 4th frame: 8 ahead
+        agent = SlotDiTAgent(observer, pred, idm, None, 0,
+                             ControlConfig(mode="open", horizon=horizon, execute=1))
+        assert agent.generated == 2
+    with pytest.raises(ValueError, match="the IDM reads frames 8 apart; this plan's last frame "
+                                         "is 12 ahead"):
+        SlotDiTAgent(observer, pred, idm, None, 0,
+                     ControlConfig(mode="open", horizon=9, execute=1))
+    from agents.control.gt_slots import GTSlotsAgent
+
+    env = get_task(TASK).make_env(image_size=None)
+    try:
+        with pytest.raises(ValueError, match="gt-slots reads \\(current, settled\\) pairs"):
+            GTSlotsAgent(env, observer, idm, None, 0, ControlConfig(mode="open", horizon=8,
+                                                                    execute=1))
+    finally:
+        env.close()

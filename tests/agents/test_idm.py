@@ -102,3 +102,22 @@ def test_cliport_pairs_first_and_last_frame_of_each_pick_and_place(tmp_path):
         train_idm(path, tmp_path / "idm", pairs="consecutive", progress=False)
     with pytest.raises(ValueError, match="unknown pairs 'middle'; valid: auto, consecutive"):
         train_idm(path, tmp_path / "bad", pairs="middle", progress=False)
+    # first_ahead: the same first frames, each with the frame 60 later (the last if sooner:
+    # a pick-and-place takes at most 50 frames, so the last one's pair ends there)
+    ahead = transitions(lat, "first_ahead", ahead=60)
+    assert np.array_equal(ahead[:, 0], pairs[:, 0])
+    offsets = lat.offsets.numpy()
+    ends = offsets[np.searchsorted(offsets, pairs[:, 0], side="right")] - 1   # episode's last
+    assert np.array_equal(ahead[:, 1], np.minimum(pairs[:, 0] + 60, ends))
+    assert (ahead[:, 1] == ends).any()
+    train_idm(path, tmp_path / "ahead", IDMConfig(width=32, depth=1, heads=2, mlp=64), steps=2,
+              batch_size=4, val_latents=path, val_every=2, progress=False,
+              pairs="first_ahead", ahead=30)
+    meta = json.loads((tmp_path / "ahead" / "config.json").read_text())
+    assert (meta["pairs"], meta["ahead"]) == ("first_ahead", 30)
+    assert load_idm(tmp_path / "ahead").pairing == {"pairs": "first_ahead", "ahead": 30}
+    with pytest.raises(ValueError, match=r"first_ahead pairs need ahead"):
+        transitions(lat, "first_ahead")
+    with pytest.raises(ValueError, match=r"trained on first_ahead \(ahead 30\) pairs, not "
+                                         r"first_ahead \(ahead 12\)"):
+        train_idm(path, tmp_path / "ahead", pairs="first_ahead", ahead=12, progress=False)
