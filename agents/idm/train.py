@@ -10,8 +10,8 @@ Pairs (``pairs``):
 - ``first_ahead`` (CLIPort, as the open-loop agent reads its plans): the first frame of each
   pick-and-place and the frame ``ahead`` frames later (the episode's final row where that is
   past the end: the settled scene rests), with that action. The agent's IDM reads (current,
-  the plan's last frame), ``horizon`` frames ahead, whether or not the place has settled
-  there and the next pick begun; ``first_last`` pairs never show it either.
+  the plan's last frame), ``horizon`` frames ahead, where the place may not have settled yet
+  or the next pick may be under way: frames that ``first_last`` pairs never show.
 - ``auto``: ``first_last`` when the action has 6 or more values (CLIPort's pick and place),
   else ``consecutive``.
 
