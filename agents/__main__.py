@@ -387,10 +387,12 @@ def main(argv: list[str] | None = None) -> int:
         return 0
 
     if args.command == "train-idm":
-        from agents.idm.train import train_idm
+        from agents.idm.train import check_ahead, train_idm
 
-        if (args.pairs == "first_ahead") != (args.ahead is not None):
-            raise SystemExit("--ahead N goes with --pairs first_ahead, and it needs one")
+        try:
+            check_ahead(args.pairs, args.ahead)       # before the latents are read
+        except ValueError as exc:
+            raise SystemExit(f"--pairs / --ahead: {exc}") from exc
         result = train_idm(args.latents, args.out, None, args.steps, args.batch_size, args.lr,
                            val_latents=args.val_latents, val_every=args.val_every,
                            progress=not args.no_progress, max_minutes=args.max_minutes,

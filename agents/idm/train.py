@@ -47,13 +47,18 @@ def resolve_pairs(pairs: str, action_dim: int) -> str:
     return pairs
 
 
-def transitions(lat: Latents, pairs: str = "consecutive", ahead: int | None = None) -> np.ndarray:
-    """(K, 2) global frame indices (a, b) of the IDM's input frames; the action is row a's."""
+def check_ahead(pairs: str, ahead: int | None) -> None:
+    """Refuse ``ahead`` without ``first_ahead`` pairs, or those pairs without it."""
     if (pairs == "first_ahead") != (ahead is not None):
         raise ValueError(f"first_ahead pairs need ahead (frames), and only they take it; got "
                          f"pairs {pairs!r}, ahead {ahead!r}")
     if ahead is not None and ahead < 1:
         raise ValueError(f"ahead must be at least 1 frame, got {ahead}")
+
+
+def transitions(lat: Latents, pairs: str = "consecutive", ahead: int | None = None) -> np.ndarray:
+    """(K, 2) global frame indices (a, b) of the IDM's input frames; the action is row a's."""
+    check_ahead(pairs, ahead)
     rows = []
     for e in range(lat.num_episodes):
         lo, hi = int(lat.offsets[e]), int(lat.offsets[e + 1])

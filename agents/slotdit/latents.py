@@ -118,17 +118,9 @@ class Latents:
         predictor that should look further ahead per generated frame (CLIPort's open loop)."""
         if stride < 1:
             raise ValueError(f"frame stride must be at least 1, got {stride}")
-        rows, lengths = [], []
-        for e in range(self.num_episodes):
-            lo, hi = int(self.offsets[e]), int(self.offsets[e + 1])
-            keep = np.unique(np.r_[np.arange(lo, hi, stride), hi - 1])
-            rows.append(keep)
-            lengths.append(len(keep))
-        idx = torch.as_tensor(np.concatenate(rows))
-        offsets = episode_offsets(lengths)
         spec = {**self.spec, "frame_stride": int(self.spec.get("frame_stride", 1)) * stride}
-        return Latents(self.slots[idx], offsets, self.actions[idx], self.effector[idx],
-                       list(self.instructions), spec)
+        return self._frames(lambda lo, hi: np.unique(np.r_[np.arange(lo, hi, stride), hi - 1]),
+                            spec)
 
     def rested(self, frames: int) -> "Latents":
         """Each episode followed by ``frames`` copies of its last frame (the settled scene at
@@ -138,15 +130,18 @@ class Latents:
         plan CLIPort's open loop makes from it."""
         if frames < 0:
             raise ValueError(f"rest frames must be at least 0, got {frames}")
-        rows, lengths = [], []
-        for e in range(self.num_episodes):
-            lo, hi = int(self.offsets[e]), int(self.offsets[e + 1])
-            rows.append(np.r_[np.arange(lo, hi), np.full(frames, hi - 1)])
-            lengths.append(hi - lo + frames)
-        idx = torch.as_tensor(np.concatenate(rows))
         spec = {**self.spec, "rest_frames": int(self.spec.get("rest_frames", 0)) + frames}
-        return Latents(self.slots[idx], episode_offsets(lengths), self.actions[idx],
-                       self.effector[idx], list(self.instructions), spec)
+        return self._frames(lambda lo, hi: np.r_[np.arange(lo, hi), np.full(frames, hi - 1)],
+                            spec)
+
+    def _frames(self, rows, spec: dict[str, Any]) -> "Latents":
+        """The same episodes made of the rows ``rows(lo, hi)`` picks from each episode's
+        global rows [lo, hi) (in order, repeats allowed), with ``spec``."""
+        picked = [rows(int(self.offsets[e]), int(self.offsets[e + 1]))
+                  for e in range(self.num_episodes)]
+        idx = torch.as_tensor(np.concatenate(picked))
+        return Latents(self.slots[idx], episode_offsets([len(p) for p in picked]),
+                       self.actions[idx], self.effector[idx], list(self.instructions), spec)
 
     @classmethod
     def concat(cls, parts: list["Latents"]) -> "Latents":

@@ -118,6 +118,12 @@ def test_cliport_pairs_first_and_last_frame_of_each_pick_and_place(tmp_path):
     assert load_idm(tmp_path / "ahead").pairing == {"pairs": "first_ahead", "ahead": 30}
     with pytest.raises(ValueError, match=r"first_ahead pairs need ahead"):
         transitions(lat, "first_ahead")
+    from agents.__main__ import main
+
+    with pytest.raises(SystemExit, match=r"--pairs / --ahead: first_ahead pairs need ahead"):
+        main(["train-idm", "--latents", str(path), "--out", str(tmp_path / "cli"), "--pairs",
+              "first_ahead", "--no-malloc-tuning"])
+    assert not (tmp_path / "cli").exists()
     with pytest.raises(ValueError, match=r"trained on first_ahead \(ahead 30\) pairs, not "
                                          r"first_ahead \(ahead 12\)"):
         train_idm(path, tmp_path / "ahead", pairs="first_ahead", ahead=12, progress=False)
