@@ -29,7 +29,7 @@ class GTSlotsAgent:
                  cfg: ControlConfig = ControlConfig(), image_size=None) -> None:
         from sandbox.env import TabletopEnv
 
-        if getattr(idm, "pairing", {}).get("pairs") == "first_ahead":
+        if idm.pairing["pairs"] == "first_ahead":
             raise ValueError("gt-slots reads (current, settled) pairs; this IDM was trained on "
                              f"(first, {idm.pairing['ahead']} frames later) pairs, for "
                              f"SlotDiT's plans: give it a first_last IDM")

@@ -119,7 +119,7 @@ class SlotDiTAgent:
                              f"was trained on every {stride}th frame")
         self.generated = -(-cfg.horizon // stride)
         # an IDM of (first, ``ahead`` frames later) pairs reads plans that reach that far
-        ahead = getattr(idm, "pairing", {}).get("ahead")
+        ahead = idm.pairing["ahead"]
         if cfg.mode == "open" and ahead is not None and ahead != self.generated * stride:
             raise ValueError(f"the IDM reads frames {ahead} apart; this plan's last frame is "
                              f"{self.generated * stride} ahead ({self.generated} generated every "

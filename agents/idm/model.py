@@ -11,6 +11,7 @@ standard deviation, kept as buffers, so ``forward`` returns actions in the datas
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import torch
 import torch.nn.functional as F
@@ -57,6 +58,9 @@ class InverseDynamics(nn.Module):
     def __init__(self, cfg: IDMConfig) -> None:
         super().__init__()
         self.cfg = cfg
+        # which frame pairs it was trained on (``load_idm`` fills it from the checkpoint); the
+        # agents check what they feed it against this
+        self.pairing: dict[str, Any] = {"pairs": None, "ahead": None}
         w = cfg.width
         self.slot_in = nn.Sequential(nn.LayerNorm(cfg.slot_dim), nn.Linear(cfg.slot_dim, w))
         self.time = nn.Parameter(torch.randn(cfg.frames, w) * w ** -0.5)

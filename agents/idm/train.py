@@ -113,7 +113,6 @@ def load_idm(folder: str | Path) -> InverseDynamics:
         cfg = IDMConfig.from_dict(meta["config"])
     model = InverseDynamics(cfg)
     ckpt.load_weights(folder, model)
-    # which frames it reads: the open-loop agent checks its plans' reach against ``ahead``
     model.pairing = {"pairs": meta.get("pairs", "consecutive"), "ahead": meta.get("ahead")}
     return model.eval()
 
