@@ -86,9 +86,9 @@ def encoding(latents: dict[str, Any]) -> str:
 def _image_observer(folders, latents: dict[str, Any], seed: int, cfg: ControlConfig,
                     default: str | None = None) -> ImageObserver:
     """Encodes as ``cfg.encode`` says, else as ``default``, else as the IDM's latents were."""
-    fresh = (cfg.encode or default or encoding(latents)) == "fresh"
     return ImageObserver(_slot_model(folders["slots"]), image_size(folders["slots"]), seed,
-                         fresh=fresh)
+                         encode=cfg.encode or default or encoding(latents),
+                         window=cfg.encode_window)
 
 
 def _readout_observer(folders, latents: dict[str, Any], seed: int, cfg: ControlConfig,

@@ -18,7 +18,7 @@ import numpy as np
 import torch
 
 from agents.slotdit import cliport_state
-from agents.slotdit.latents import state_frame_slots
+from agents.slotdit.latents import ENCODINGS, state_frame_slots
 
 
 class ObservationError(ValueError):
@@ -110,31 +110,57 @@ class CLIPortStateObserver:
         return obs["state"]
 
 
+# How the agent's observer finds a frame's slots: ``agents.slotdit.latents.ENCODINGS``
+# (through the transition from the previous frame's, or afresh), or ``window``: afresh at the
+# frame ``encode_window - 1`` before, then through the transition up to the newest frame.
+OBSERVER_ENCODINGS = ENCODINGS + ("window",)
+
+
 class ImageObserver:
     """Camera frame -> slots of a frozen ``SlotModel``; the previous slots are its state.
 
-    With ``fresh`` every frame is encoded from the initial slots with the first frame's
-    iterations, ignoring the previous slots. The slot model was trained on 3-frame clips; over
-    the 200 frames of a failing closed-loop episode its one-iteration recurrent update loses
-    the objects (measured as ``bench/slot_binding.py`` does; on 8 such episodes an object is
-    owned in 41% of frames at steps 50-99 and 34% after, against 81-86% fresh, and its owning
-    slot changes about once a step), while fresh encodings keep them and, since each slot
-    starts from its own learned initial slot, bind the objects in the same order frame after
-    frame."""
+    ``encode`` says how (``OBSERVER_ENCODINGS``):
+
+    - ``recurrent``: through the transition from the previous frame's slots, as
+      ``encode-latents`` encodes the training videos. The slot model was trained on 3-frame
+      clips; over the 200 frames of a failing closed-loop episode its one-iteration update
+      loses the objects (measured as ``bench/slot_binding.py`` does; on 8 such episodes an
+      object is owned in 41% of frames at steps 50-99 and 34% after, against 81-86% fresh,
+      and its owning slot changes about once a step).
+    - ``fresh``: every frame from the initial slots with the first frame's iterations. It
+      keeps the objects, bound in the same order frame after frame (each slot starts from its
+      own learned initial slot), but its slots lie far from the recurrent ones that the DiT
+      and the IDM were trained on (on 40 validation episodes: 2.0 of the slots' frame-to-frame
+      variance apart).
+    - ``window``: the newest ``window`` frames as one clip, afresh at its first and through
+      the transition after, as the slot model was trained (window 4: 0.07 of that variance
+      from the recurrent slots; the clips' encoder features are computed once a frame).
+    """
 
     needs_image = True
 
     def __init__(self, model, image_size: tuple[int, int] | None, seed: int,
-                 fresh: bool = False) -> None:
+                 encode: str = "recurrent", window: int = 4) -> None:
+        if encode not in OBSERVER_ENCODINGS:
+            raise ValueError(f"encode must be one of {', '.join(OBSERVER_ENCODINGS)}, got "
+                             f"{encode!r}")
+        if window < 1:
+            raise ValueError(f"the encoding window must be at least 1 frame, got {window}")
         self.model = model.eval()
-        self.fresh = bool(fresh)
+        self.encode = encode
+        self.window = int(window) if encode == "window" else 1
         self.image_size = None if image_size is None else tuple(int(s) for s in image_size)
         self.seed = int(seed)
         self.prev: torch.Tensor | None = None
+        self.features: list[torch.Tensor] = []      # the window's frames' encoder features
         self.generator = torch.Generator()
 
+    @property
+    def fresh(self) -> bool:
+        return self.encode == "fresh"
+
     def reset(self, obs: dict[str, Any], info: dict[str, Any]) -> torch.Tensor:
-        self.prev = None
+        self.prev, self.features = None, []
         self.generator.manual_seed(self.seed)
         return self.observe(obs)
 
@@ -152,17 +178,26 @@ class ImageObserver:
 
     @torch.no_grad()
     def observe(self, obs: dict[str, Any]) -> torch.Tensor:
-        prev = None if self.fresh else self.prev
-        slots, _ = self.model.encode_step(self.frame(obs), prev, generator=self.generator)
+        if self.encode != "window":
+            prev = None if self.fresh else self.prev
+            slots, _ = self.model.encode_step(self.frame(obs), prev, generator=self.generator)
+            self.prev = slots
+            return slots[0]
+        self.features = [*self.features, self.model.features(self.frame(obs))][-self.window:]
+        slots = None
+        for feats in self.features:
+            slots, _ = self.model.encode_step(None, slots, generator=self.generator,
+                                              features=feats)
         self.prev = slots
         return slots[0]
 
-    def snapshot(self) -> torch.Tensor | None:
-        """The state ``observe`` carries forward (the previous slots), for ``restore``."""
-        return self.prev
+    def snapshot(self) -> tuple[torch.Tensor | None, list[torch.Tensor]]:
+        """The state ``observe`` carries forward (the previous slots, the window's features),
+        for ``restore``."""
+        return self.prev, list(self.features)
 
-    def restore(self, state: torch.Tensor | None) -> None:
-        self.prev = state
+    def restore(self, state: tuple[torch.Tensor | None, list[torch.Tensor]]) -> None:
+        self.prev, self.features = state[0], list(state[1])
 
 
 class ReadoutObserver:

@@ -16,8 +16,9 @@ plan's ends) before the first ``execute`` are taken: the IDM reads each step fro
 predicted slot sets, and averaging neighbouring steps trades that noise for a shorter, rounder
 path (not in the paper). Every
 observation is encoded, also between plans, so the slot model's transition keeps its state;
-with ``encode="fresh"`` each frame is encoded from the initial slots instead (not in the paper;
-see ``ImageObserver``). The image-slot agent encodes afresh by default and ``gt-slots`` as its
+with ``encode="fresh"`` each frame is encoded from the initial slots instead, with
+``encode="window"`` the newest ``encode_window`` frames as one clip (neither in the paper; see
+``ImageObserver``). The image-slot agent encodes afresh by default and ``gt-slots`` as its
 IDM's latents were (``agents.control.factories``).
 
 Open loop (CLIPort): generate the future slot sets of the next ``horizon`` frames (50; the
@@ -36,9 +37,8 @@ from typing import Any
 import numpy as np
 import torch
 
-from agents.control.observers import Observer
+from agents.control.observers import OBSERVER_ENCODINGS, Observer
 from agents.slotdit.diffusion import SCHEDULES
-from agents.slotdit.latents import ENCODINGS
 from sandbox.episode import instruction_text
 
 
@@ -55,7 +55,8 @@ class ControlConfig:
     candidates: int = 1               # plans sampled per re-plan; the medoid's actions are used
     track: int = 0                    # 1: each action from (observed slots, the plan's next)
     smooth: int = 1                   # odd W: the plan's actions averaged over W steps
-    encode: str | None = None         # image slots: "recurrent" or "fresh"; None: the agent's
+    encode: str | None = None         # image slots: "recurrent", "fresh" or "window"; None: the agent's
+    encode_window: int = 4            # frames of a "window" encoding's clip
 
     def __post_init__(self) -> None:
         if self.mode not in ("closed", "open"):
@@ -72,8 +73,9 @@ class ControlConfig:
         if self.schedule is not None and self.schedule not in SCHEDULES:
             raise ValueError(f"schedule must be one of {', '.join(SCHEDULES)}, got "
                              f"{self.schedule!r}")
-        if self.encode is not None and self.encode not in ENCODINGS:
-            raise ValueError(f"encode must be one of {', '.join(ENCODINGS)}, got {self.encode!r}")
+        if self.encode is not None and self.encode not in OBSERVER_ENCODINGS:
+            raise ValueError(f"encode must be one of {', '.join(OBSERVER_ENCODINGS)}, got "
+                             f"{self.encode!r}")
         if self.smooth < 1 or self.smooth % 2 == 0:
             raise ValueError(f"smooth must be an odd number of steps (1: off), got {self.smooth}")
 
@@ -83,8 +85,7 @@ def agent_settings(cfg: ControlConfig, observer, predictor=None) -> dict[str, An
     resolved to how its observer encodes image slots (None for state slots) and, where it
     samples plans from ``predictor``, the sampler's settings that ``cfg`` leaves to it."""
     image = getattr(observer, "image", observer)          # a readout observer's image slots
-    fresh = getattr(image, "fresh", None)
-    out = {**asdict(cfg), "encode": None if fresh is None else ("fresh" if fresh else "recurrent")}
+    out = {**asdict(cfg), "encode": getattr(image, "encode", None)}
     if predictor is not None:                 # loaded with cfg's steps and guidance, if any
         d = predictor.diffusion.cfg
         out.update(sampling_steps=d.sampling_steps, guidance=d.guidance, schedule=d.schedule,

@@ -375,7 +375,7 @@ def test_smoothing_averages_the_plans_neighbouring_actions(checkpoints, monkeypa
 def test_fresh_encoding_observes_each_frame_from_the_initial_slots(checkpoints, monkeypatch):
     from agents.control.slotdit_agent import ControlConfig
 
-    with pytest.raises(ValueError, match="encode must be one of recurrent, fresh"):
+    with pytest.raises(ValueError, match="encode must be one of recurrent, fresh, window"):
         ControlConfig(encode="sideways")
     monkeypatch.setenv(ENV_VAR, str(checkpoints))
     spec = get_task(TASK)
@@ -404,6 +404,47 @@ def test_fresh_encoding_observes_each_frame_from_the_initial_slots(checkpoints, 
         assert not torch.allclose(slots["recurrent"], second[0], atol=1e-3)
         with pytest.raises(ValueError, match="applies to image slots"):
             make_agent("slotdit-state", spec, env, 0, {"encode": "fresh"})
+    finally:
+        env.close()
+
+
+def test_window_encoding_encodes_the_newest_frames_as_one_clip(checkpoints, monkeypatch):
+    from agents.control.observers import peek
+
+    monkeypatch.setenv(ENV_VAR, str(checkpoints))
+    spec = get_task(TASK)
+    env = spec.make_env(image_size=(96, 96), framing="crop")
+    try:
+        with pytest.raises(ValueError, match="the encoding window must be at least 1 frame"):
+            make_agent("slotdit", spec, env, 0, {"encode": "window", "encode_window": "0"})
+        agent = make_agent("slotdit", spec, env, 0, {"sampling_steps": "2", "encode": "window",
+                                                     "encode_window": "2"})
+        observer = agent.observer
+        assert (observer.encode, observer.window) == ("window", 2)
+        assert agent.settings["encode"] == "window" and agent.settings["encode_window"] == 2
+        frames = [env.reset(seed=task_episode_seed(0, TASK, 0))[0]]
+        for _ in range(3):
+            frames.append(env.step(np.array([0.02, 0.0], np.float32))[0])
+        observer.reset(frames[0], {})
+        observer.observe(frames[1])
+        # a look-ahead leaves the window as it was
+        peek(observer, frames[2:])
+        state = observer.generator.get_state()
+        got = observer.observe(frames[2])
+        gen = torch.Generator()
+        gen.set_state(state)
+        clip = torch.cat([observer.frame(f) for f in frames[1:3]])[None]
+        with torch.no_grad():
+            want = observer.model.encode(clip, generator=gen)[0, -1]
+        assert torch.allclose(got, want, atol=1e-5)          # frames 1-2, afresh at frame 1
+        # frame 3's window drops frame 1: afresh at frame 2, whatever came before
+        state = observer.generator.get_state()
+        got = observer.observe(frames[3])
+        gen.set_state(state)
+        clip = torch.cat([observer.frame(f) for f in frames[2:4]])[None]
+        with torch.no_grad():
+            assert torch.allclose(got, observer.model.encode(clip, generator=gen)[0, -1],
+                                  atol=1e-5)
     finally:
         env.close()
 
