@@ -116,6 +116,11 @@ class CLIPortStateObserver:
 OBSERVER_ENCODINGS = ENCODINGS + ("window",)
 
 
+def check_encoding(encode: str) -> None:
+    if encode not in OBSERVER_ENCODINGS:
+        raise ValueError(f"encode must be one of {', '.join(OBSERVER_ENCODINGS)}, got {encode!r}")
+
+
 class ImageObserver:
     """Camera frame -> slots of a frozen ``SlotModel``; the previous slots are its state.
 
@@ -141,9 +146,7 @@ class ImageObserver:
 
     def __init__(self, model, image_size: tuple[int, int] | None, seed: int,
                  encode: str = "recurrent", window: int = 4) -> None:
-        if encode not in OBSERVER_ENCODINGS:
-            raise ValueError(f"encode must be one of {', '.join(OBSERVER_ENCODINGS)}, got "
-                             f"{encode!r}")
+        check_encoding(encode)
         if window < 1:
             raise ValueError(f"the encoding window must be at least 1 frame, got {window}")
         self.model = model.eval()

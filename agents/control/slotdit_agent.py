@@ -37,7 +37,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from agents.control.observers import OBSERVER_ENCODINGS, Observer
+from agents.control.observers import Observer, check_encoding
 from agents.slotdit.diffusion import SCHEDULES
 from sandbox.episode import instruction_text
 
@@ -55,7 +55,7 @@ class ControlConfig:
     candidates: int = 1               # plans sampled per re-plan; the medoid's actions are used
     track: int = 0                    # 1: each action from (observed slots, the plan's next)
     smooth: int = 1                   # odd W: the plan's actions averaged over W steps
-    encode: str | None = None         # image slots: "recurrent", "fresh" or "window"; None: the agent's
+    encode: str | None = None         # image slots: recurrent, fresh or window; None: the agent's
     encode_window: int = 4            # frames of a "window" encoding's clip
 
     def __post_init__(self) -> None:
@@ -73,9 +73,8 @@ class ControlConfig:
         if self.schedule is not None and self.schedule not in SCHEDULES:
             raise ValueError(f"schedule must be one of {', '.join(SCHEDULES)}, got "
                              f"{self.schedule!r}")
-        if self.encode is not None and self.encode not in OBSERVER_ENCODINGS:
-            raise ValueError(f"encode must be one of {', '.join(OBSERVER_ENCODINGS)}, got "
-                             f"{self.encode!r}")
+        if self.encode is not None:
+            check_encoding(self.encode)
         if self.smooth < 1 or self.smooth % 2 == 0:
             raise ValueError(f"smooth must be an odd number of steps (1: off), got {self.smooth}")
 
