@@ -158,10 +158,6 @@ class ImageObserver:
         self.features: list[torch.Tensor] = []      # the window's frames' encoder features
         self.generator = torch.Generator()
 
-    @property
-    def fresh(self) -> bool:
-        return self.encode == "fresh"
-
     def reset(self, obs: dict[str, Any], info: dict[str, Any]) -> torch.Tensor:
         self.prev, self.features = None, []
         self.generator.manual_seed(self.seed)
@@ -182,7 +178,7 @@ class ImageObserver:
     @torch.no_grad()
     def observe(self, obs: dict[str, Any]) -> torch.Tensor:
         if self.encode != "window":
-            prev = None if self.fresh else self.prev
+            prev = None if self.encode == "fresh" else self.prev
             slots, _ = self.model.encode_step(self.frame(obs), prev, generator=self.generator)
             self.prev = slots
             return slots[0]

@@ -383,12 +383,13 @@ def test_fresh_encoding_observes_each_frame_from_the_initial_slots(checkpoints, 
     try:
         # by default the planning agent encodes afresh, gt-slots as its IDM's latents were
         # (here: recurrent)
-        assert make_agent("slotdit", spec, env, 0, {"sampling_steps": "2"}).observer.fresh
-        assert not make_agent("gt-slots", spec, env, 0).observer.fresh
+        planner = make_agent("slotdit", spec, env, 0, {"sampling_steps": "2"})
+        assert planner.observer.encode == "fresh"
+        assert make_agent("gt-slots", spec, env, 0).observer.encode == "recurrent"
         slots = {}
         for mode in ("recurrent", "fresh"):
             agent = make_agent("slotdit", spec, env, 0, {"sampling_steps": "2", "encode": mode})
-            assert agent.observer.fresh == (mode == "fresh")
+            assert agent.observer.encode == mode
             obs, info = env.reset(seed=task_episode_seed(0, TASK, 0))
             agent.reset(obs, info)
             obs, *_ = env.step(agent.act(obs))
@@ -459,6 +460,6 @@ def test_a_predictor_and_idm_of_other_encodings_are_refused(checkpoints, tmp_pat
         with pytest.raises(CheckpointError, match="encoding: 'recurrent' vs 'fresh'"):
             make_agent("slotdit", get_task(TASK), env, seed=0)
         # gt-slots has no predictor: it observes as its IDM's latents were encoded
-        assert make_agent("gt-slots", get_task(TASK), env, seed=0).observer.fresh
+        assert make_agent("gt-slots", get_task(TASK), env, seed=0).observer.encode == "fresh"
     finally:
         env.close()
