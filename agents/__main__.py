@@ -139,6 +139,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--idm", help="a frozen IDM checkpoint of the same latents: its actions on "
                                  "the denoised slots are held to the dataset's (weight: --set "
                                  "idm_weight=..., default 0.1; not in SlotDiT)")
+    p.add_argument("--readout", help="a frozen object-state readout of the same slot model: "
+                                     "its positions in the denoised slots are held to those in "
+                                     "the true ones (weight: --set readout_weight=..., default "
+                                     "0.001 per cm^2; not in SlotDiT)")
     p.add_argument("--init", help="fine-tune: start from this SlotDiT checkpoint's weights, "
                                   "architecture and diffusion settings (--set overrides these)")
     p.add_argument("--steps", type=int, help="training steps (default 4000)")
@@ -212,6 +216,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--schedule", choices=("full", "pyramid"),
                    help="sampling order of the new frames (default: the checkpoint's, full)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--readout", help="an object-state readout of the image slots: also score "
+                                     "how far from the true places each planned frame puts the "
+                                     "effector and the blocks (cm)")
     p.add_argument("--json", help="also write the scores here")
     _run_options(p, progress=False)
     p = sub.add_parser("ship", help="copy a trained run into assets/checkpoints with a manifest")
@@ -364,6 +371,8 @@ def main(argv: list[str] | None = None) -> int:
             groups[TrainConfig]["steps"] = args.steps
         if args.idm:
             groups[TrainConfig]["idm"] = args.idm
+        if args.readout:
+            groups[TrainConfig]["readout"] = args.readout
         try:
             if args.init:                     # the init's architecture and diffusion recipe
                 cfg, dcfg = _init_configs(args.init, args.preset, groups[DiTConfig],
@@ -432,17 +441,20 @@ def main(argv: list[str] | None = None) -> int:
         from agents.idm.train import load_idm
         from agents.slotdit.latents import Latents
         from agents.slotdit.train import load_predictor
+        from agents.slots.readout import load_readout
         from sandbox.atomic import write_text_atomic
 
         try:
             predictor = load_predictor(args.predictor, args.sampling_steps, args.guidance,
                                        args.schedule)
+            readout = load_readout(args.readout)[0] if args.readout else None
             scores = score_plans(predictor, load_idm(args.idm), Latents.load(args.latents),
                                  args.horizon, args.samples, args.every, args.guidance_scale,
-                                 args.seed)
+                                 args.seed, readout=readout)
         except (CheckpointError, ValueError, FileNotFoundError) as exc:
             raise SystemExit(f"eval-plans: {exc}") from exc
         scores.update(predictor=args.predictor, idm=args.idm, latents=args.latents,
+                      readout=args.readout,
                       sampling_steps=args.sampling_steps, guidance=args.guidance,
                       schedule=args.schedule, seed=args.seed)
         text = json.dumps(scores, indent=2)

@@ -26,6 +26,7 @@ import torch.nn.functional as F
 from agents.checkpoint import CheckpointError
 from agents.control.slotdit_agent import plan_actions
 from agents.slotdit.latents import Latents
+from agents.slots.readout import position_errors
 
 
 def start_frames(lat: Latents, horizon: int, every: int) -> list[tuple[int, int]]:
@@ -60,7 +61,7 @@ def _check(predictor, idm, lat: Latents) -> None:
 @torch.no_grad()
 def score_plans(predictor, idm, lat: Latents, horizon: int = 9, samples: int = 3,
                 every: int = 9, guidance_scale: float | None = None, seed: int = 0,
-                batch_size: int = 64) -> dict[str, Any]:
+                batch_size: int = 64, readout=None) -> dict[str, Any]:
     """Scores (see the module doc) over ``samples`` plans from each start frame."""
     if horizon < 1 or samples < 1 or every < 1:
         raise ValueError(f"horizon, samples and every must be >= 1, got {horizon}, {samples}, "
@@ -79,7 +80,10 @@ def score_plans(predictor, idm, lat: Latents, horizon: int = 9, samples: int = 3
     on_true = plan_actions(idm, true[:, 0], true[:, 1:])
     from_true = ((on_true - oracle) ** 2).mean() / base
     gen = torch.Generator().manual_seed(seed)
-    errors, aligned, sizes, steps_cos = [], [], [], []
+    errors, aligned, sizes, steps_cos, places = [], [], [], [], []
+    still = None
+    if readout is not None:
+        still = position_errors(readout, true[:, :1].expand(-1, horizon, -1, -1), true[:, 1:])
     for _ in range(samples):
         for lo in range(0, len(starts), batch_size):
             hi = min(lo + batch_size, len(starts))
@@ -92,7 +96,17 @@ def score_plans(predictor, idm, lat: Latents, horizon: int = 9, samples: int = 3
             aligned.append(cos > math.cos(math.pi / 4))
             steps_cos.append(F.cosine_similarity(acts, ref, dim=-1))
             sizes.append(torch.stack([acts.norm(dim=-1).mean(1), ref.norm(dim=-1).mean(1)], 1))
+            if readout is not None:
+                places.append(position_errors(readout, futures, true[lo:hi, 1:]))
     size = torch.cat(sizes).mean(0)
+    where = {}
+    if readout is not None:
+        cm = torch.cat(places).mean(0)                                    # (H, K)
+        eff = readout.cfg.names.index("effector")
+        blocks = [i for i in range(cm.shape[1]) if i != eff]
+        where = {"effector_cm": [round(c, 2) for c in cm[:, eff].tolist()],
+                 "blocks_cm": [round(c, 2) for c in cm[:, blocks].mean(1).tolist()],
+                 "effector_cm_static": [round(c, 2) for c in still.mean(0)[:, eff].tolist()]}
     return {"starts": len(starts), "episodes": len({e for e, _ in starts}),
             "samples": samples, "horizon": horizon,
             "mean_action_mse": base.item(), "true_slots": from_true.item(),
@@ -102,4 +116,5 @@ def score_plans(predictor, idm, lat: Latents, horizon: int = 9, samples: int = 3
             "step_cosine": [round(c, 3) for c in torch.cat(steps_cos).mean(0).tolist()],
             "true_step_cosine": [round(c, 3) for c in
                                  F.cosine_similarity(on_true, oracle, dim=-1).mean(0).tolist()],
+            **where,
             "seconds": round(time.perf_counter() - begin, 1)}

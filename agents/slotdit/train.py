@@ -16,6 +16,9 @@ whitening (``whiten``), fitted on the training latents and stored in the checkpo
 With ``idm`` set (``--idm``), a frozen IDM reads the DiT's denoised slots and its actions are
 held to the dataset's, a term added with weight ``idm_weight``
 (``agents.slotdit.idm_consistency``; a departure from SlotDiT, recorded in the config).
+With ``readout`` set (``--readout``, image slots only), a frozen object-state readout reads the
+positions in the denoised and the true slots and holds them together, weight ``readout_weight``
+(``agents.slotdit.readout_consistency``; also a departure, recorded).
 """
 
 from __future__ import annotations
@@ -35,6 +38,7 @@ from agents.slotdit.idm_consistency import IDMConsistency
 from agents.slotdit.latent_norm import LatentNorm
 from agents.slotdit.latents import Latents, latent_files
 from agents.slotdit.model import DiTConfig, SlotDiT, deepen_state
+from agents.slotdit.readout_consistency import ReadoutConsistency
 from agents.slotdit.text import TextEncoder, make_text_encoder
 from agents.training_loop import Schedule, run_loop
 
@@ -60,11 +64,17 @@ class TrainConfig(ConfigMixin):
     # the dataset's, times ``idm_weight`` (agents.slotdit.idm_consistency; not in SlotDiT)
     idm: str = ""
     idm_weight: float = 0.1
+    # A frozen object-state readout ("": none) whose positions in the denoised slots are held
+    # to its positions in the true ones (cm^2), times ``readout_weight``
+    # (agents.slotdit.readout_consistency; not in SlotDiT)
+    readout: str = ""
+    readout_weight: float = 0.001
     seed: int = 0
 
     def __post_init__(self) -> None:
-        if not self.idm_weight >= 0:
-            raise ValueError(f"idm_weight must be >= 0, got {self.idm_weight}")
+        for key in ("idm_weight", "readout_weight"):
+            if not getattr(self, key) >= 0:
+                raise ValueError(f"{key} must be >= 0, got {getattr(self, key)}")
 
 
 class TextCache:
@@ -314,6 +324,9 @@ def train_slotdit(latents: str | Path | list[str | Path], out: str | Path, cfg: 
     if tcfg.idm and tcfg.idm_weight > 0:
         consistency = IDMConsistency.load(tcfg.idm, lat.spec, int(lat.actions.shape[1]), norm,
                                           diffusion)
+    readout_term = None
+    if tcfg.readout and tcfg.readout_weight > 0:
+        readout_term = ReadoutConsistency.load(tcfg.readout, lat.spec, norm, diffusion)
     opt = torch.optim.AdamW(net.parameters(), lr=tcfg.lr, weight_decay=0.0)
     step, wall = 0, 0.0
     state = ckpt.load_train_state(out)
@@ -353,8 +366,12 @@ def train_slotdit(latents: str | Path | list[str | Path], out: str | Path, cfg: 
         if consistency is not None:        # the action between frames a and a + 1 is row a's
             acts = torch.stack([train.actions[s:s + cfg.window - 1] for s in starts])
             idm_loss = consistency.loss(x0_pred, k, acts)
-            total = loss + tcfg.idm_weight * idm_loss
+            total = total + tcfg.idm_weight * idm_loss
             logs["idm_loss"] = float(idm_loss.detach())
+        if readout_term is not None:
+            readout_loss = readout_term.loss(x0_pred, x0, k)
+            total = total + tcfg.readout_weight * readout_loss
+            logs["readout_loss"] = float(readout_loss.detach())
         opt.zero_grad(set_to_none=True)
         total.backward()
         torch.nn.utils.clip_grad_norm_(net.parameters(), tcfg.grad_clip)
@@ -381,7 +398,8 @@ def train_slotdit(latents: str | Path | list[str | Path], out: str | Path, cfg: 
     return run_loop(out, "train-slotdit",
                     Schedule(tcfg.steps, val_every, ckpt_every, log_every, max_minutes),
                     train_step, do_validate, checkpoint, start=(step, wall),
-                    train_fields=["lr", "loss"] + (["idm_loss"] if consistency else []),
+                    train_fields=["lr", "loss"] + (["idm_loss"] if consistency else [])
+                    + (["readout_loss"] if readout_term else []),
                     val_fields=["mse", "mse_matched", "mse_static", *horizons, "psnr", "ssim"],
                     describe=lambda r: ", ".join(f"{k} {v:.4f}" for k, v in r.items()
                                                  if k.startswith(("mse", "psnr"))),

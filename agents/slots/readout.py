@@ -31,6 +31,7 @@ from agents.slotdit.latents import STATE_CENTRE, STATE_SCALE, state_frame_slots
 
 KIND = "state-readout"
 POSE = 4          # x, y, cos yaw, sin yaw (the effector's yaw values are 0)
+CM = torch.tensor(STATE_SCALE) * 100.0     # a pose's normalised x, y -> centimetres
 
 
 @dataclass(frozen=True)
@@ -155,3 +156,15 @@ def load_readout(folder: str | Path) -> tuple[StateReadout, dict[str, Any]]:
     model = StateReadout(cfg)
     ckpt.load_weights(folder, model)
     return model.eval(), meta
+
+
+def position_errors(readout: StateReadout, slots: torch.Tensor, true: torch.Tensor
+                    ) -> torch.Tensor:
+    """How far apart the readout reads each object in ``slots`` and in the ``true`` slots it
+    stands for (both (..., S, D), slot for slot): (..., len(names)) centimetres, each object's
+    slot being the true frame's slot most likely to be it (per name, not matched jointly)."""
+    got, _ = readout(slots.float())
+    want, logits = readout(true.float())
+    slot = logits[..., :readout.none_index].argmax(-2)                        # (..., K)
+    d = ((got[..., :2] - want[..., :2]) * CM.to(got)).norm(dim=-1)            # (..., S)
+    return torch.gather(d, -1, slot)

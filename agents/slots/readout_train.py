@@ -17,8 +17,8 @@ import torch
 import torch.nn.functional as F
 
 from agents import checkpoint as ckpt
-from agents.slotdit.latents import STATE_SCALE, Latents
-from agents.slots.readout import (KIND, ReadoutConfig, StateReadout, choose, match,
+from agents.slotdit.latents import Latents
+from agents.slots.readout import (CM, KIND, ReadoutConfig, StateReadout, choose, match,
                                   save_readout, state_targets)
 from agents.training_loop import Schedule, run_loop
 
@@ -50,12 +50,11 @@ def evaluate(model: StateReadout, img: Latents, st: Latents, chunk: int = 1024
         tpose, tname = state_targets(st.slots[i:i + chunk], names)
         chosen = choose(logits, tname)
         got = torch.gather(pose, 1, torch.as_tensor(chosen)[..., None].expand(-1, -1, 4))
-        scale = torch.tensor(STATE_SCALE) * 100.0                      # normalised -> cm
-        d = ((got[..., :2] - tpose[..., :2]) * scale).norm(dim=-1)     # (B, K)
+        d = ((got[..., :2] - tpose[..., :2]) * CM).norm(dim=-1)        # (B, K), cm
         is_eff = tname == names.index("effector")
         errs.append(d[~is_eff])
         eff.append(d[is_eff])
-        mean_errs.append((tpose[..., :2] * scale).norm(dim=-1)[~is_eff])
+        mean_errs.append((tpose[..., :2] * CM).norm(dim=-1)[~is_eff])
     blocks, effector = torch.cat(errs), torch.cat(eff)
     return {"block_cm_median": float(blocks.median()), "block_cm_mean": float(blocks.mean()),
             "block_cm_p90": float(blocks.quantile(0.9)),

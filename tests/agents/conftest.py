@@ -3,6 +3,8 @@
 import pytest
 import torch
 
+from agents.slotdit.model import DiTConfig, SlotDiT
+from agents.slotdit.text import make_text_encoder
 from agents.slots.config import SlotConfig
 from sandbox.dataset.generator import GenerateConfig, generate
 
@@ -45,3 +47,31 @@ def stepping_clock(monkeypatch):
     clock = iter(range(10**6))
     monkeypatch.setattr(training_loop, "time",
                         type("Clock", (), {"monotonic": lambda: next(clock)}))
+
+
+@pytest.fixture
+def overfit_dit():
+    """Trains a tiny SlotDiT (window 4) on one batch alone, the windows of frames 2-5 of the
+    first 4 episodes of ``lat`` mapped by ``norm``, for 60 steps of ``term(x0_pred, x0, k,
+    starts)`` (``starts``: the windows' first rows in ``lat``); returns the term's losses."""
+    def run(lat, norm, diffusion, term) -> list[float]:
+        text = make_text_encoder("minilm")
+        torch.manual_seed(0)
+        net = SlotDiT(DiTConfig(preset="tiny", hidden=32, depth=1, heads=2, window=4).with_(
+            num_slots=lat.slots.shape[1], slot_dim=lat.slots.shape[2], text_dim=text.dim,
+            text_tokens=text.max_tokens))
+        starts = [int(lat.offsets[e]) + 2 for e in range(4)]
+        x0 = norm.encode(torch.stack([lat.slots[s:s + 4] for s in starts]))
+        tok, mask = text([lat.instructions[e] for e in range(4)])
+        opt = torch.optim.Adam(net.parameters(), lr=3e-3)
+        losses = []
+        for _ in range(60):
+            _, x0_pred, k = diffusion.loss_terms(net, x0, tok, mask, None,
+                                                 torch.Generator().manual_seed(0))
+            loss = term(x0_pred, x0, k, starts)
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            losses.append(float(loss.detach()))
+        return losses
+    return run

@@ -14,8 +14,7 @@ from agents.slotdit.diffusion import Diffusion, DiffusionConfig
 from agents.slotdit.idm_consistency import IDMConsistency
 from agents.slotdit.latent_norm import LatentNorm
 from agents.slotdit.latents import Latents, state_slots
-from agents.slotdit.model import DiTConfig, SlotDiT
-from agents.slotdit.text import make_text_encoder
+from agents.slotdit.model import DiTConfig
 from agents.slotdit.train import TrainConfig, train_slotdit
 
 TINY = DiTConfig(preset="tiny", hidden=32, depth=1, heads=2, window=4)
@@ -48,7 +47,7 @@ def test_pairs_count_by_their_frames_signal_and_clean_pairs_are_left_out(state_i
     assert torch.count_nonzero(x.grad) == 0
 
 
-def test_the_term_trains_the_dit_towards_the_actions_taken(state_idm):
+def test_the_term_trains_the_dit_towards_the_actions_taken(state_idm, overfit_dit):
     """Overfitting one batch on the term alone: the IDM's error on the denoised slots falls,
     and only the DiT moves."""
     lat_path, idm = state_idm
@@ -57,24 +56,8 @@ def test_the_term_trains_the_dit_towards_the_actions_taken(state_idm):
     diffusion = Diffusion(DIFF)
     cons = IDMConsistency.load(idm, lat.spec, 2, norm, diffusion)
     before = {n: p.clone() for n, p in cons.idm.state_dict().items()}
-    text = make_text_encoder("minilm")
-    torch.manual_seed(0)
-    net = SlotDiT(TINY.with_(num_slots=lat.slots.shape[1], slot_dim=lat.slots.shape[2],
-                             text_dim=text.dim, text_tokens=text.max_tokens))
-    starts = [int(lat.offsets[e]) + 2 for e in range(4)]
-    x0 = norm.encode(torch.stack([lat.slots[s:s + 4] for s in starts]))
-    acts = torch.stack([lat.actions[s:s + 3] for s in starts])
-    tok, mask = text([lat.instructions[e] for e in range(4)])
-    opt = torch.optim.Adam(net.parameters(), lr=3e-3)
-    losses = []
-    for _ in range(60):
-        _, x0_pred, k = diffusion.loss_terms(net, x0, tok, mask, None,
-                                             torch.Generator().manual_seed(0))
-        loss = cons.loss(x0_pred, k, acts)
-        opt.zero_grad()
-        loss.backward()
-        opt.step()
-        losses.append(float(loss.detach()))
+    losses = overfit_dit(lat, norm, diffusion, lambda x0_pred, x0, k, starts: cons.loss(
+        x0_pred, k, torch.stack([lat.actions[s:s + 3] for s in starts])))
     assert losses[0] > 0 and losses[-1] < 0.3 * losses[0], losses[::10]
     assert all(torch.equal(before[n], p) for n, p in cons.idm.state_dict().items())
     assert all(p.grad is None for p in cons.idm.parameters())
@@ -108,7 +91,7 @@ def test_a_run_begun_before_a_training_field_existed_resumes(lt_dataset, tmp_pat
     train_slotdit(lat_path, tmp_path / "run", TINY, DIFF, tcfg, progress=False)
     config = tmp_path / "run" / "config.json"
     meta = json.loads(config.read_text())
-    for key in ("idm", "idm_weight"):
+    for key in ("idm", "idm_weight", "readout", "readout_weight"):
         del meta["train"][key]
     config.write_text(json.dumps(meta))
     res = train_slotdit(lat_path, tmp_path / "run", TINY, DIFF,

@@ -1,0 +1,88 @@
+"""A readout-consistency term for SlotDiT training on image slots: a frozen object-state readout
+reads where each object is in the DiT's denoised slots and in the true ones, and the two are
+held together.
+
+The diffusion loss weighs every slot direction alike, while an object's position lies in a
+few directions that hold a small share of the slots' variance (``bench/latent_directions.py``);
+the IDM-consistency term (``agents.slotdit.idm_consistency``) weighs what the IDM reads of the
+effector's motion, one action per frame pair. This term weighs where every object is, in every
+frame of the window. For a training window it takes the DiT's estimate of the clean frames
+(``x0``), maps it and the true frames back to slot space and reads both with the readout
+(``agents.slots.readout.StateReadout``). The error is the squared distance in centimetres
+between the two readings of each slot's position, weighted by how surely the readout takes the
+true slot for an object (``1 - p(none)``), so background slots count for little. Each frame is
+weighted by ``ab_t``, its signal fraction; frames of weight under ``MIN_WEIGHT`` and frames the
+DiT was given clean are left out. The target is the readout of the true slots, not the true
+state: the term asks for slots that read as the true ones do, not for slots off the slot
+model's manifold where the readout errs. Only the DiT learns.
+
+Not in SlotDiT (the paper trains the predictor on the diffusion loss alone); a departure named
+as such in the run's config (``train.readout``, ``train.readout_weight``).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from agents import checkpoint as ckpt
+from agents.slotdit.diffusion import Diffusion
+from agents.slotdit.latent_norm import LatentNorm
+from agents.slots.readout import CM, StateReadout, load_readout
+
+MIN_WEIGHT = 0.25
+
+
+def _same_slot_model(theirs: str, ours: str, digest: str | None) -> bool:
+    """The same slot model: the same folder, or (named from elsewhere) the same weights."""
+    if theirs and ours and Path(theirs).resolve() == Path(ours).resolve():
+        return True
+    return bool(digest and ours and Path(ours).is_dir() and ckpt.weights_digest(ours) == digest)
+
+
+class ReadoutConsistency:
+    def __init__(self, readout: StateReadout, norm: LatentNorm, diffusion: Diffusion) -> None:
+        self.readout = readout.eval().requires_grad_(False)
+        self.norm = norm
+        self.diffusion = diffusion
+
+    @classmethod
+    def load(cls, folder: str | Path, spec: dict[str, Any], norm: LatentNorm,
+             diffusion: Diffusion) -> "ReadoutConsistency":
+        """The readout in ``folder``, checked against the DiT's latents: image slots of the
+        slot model it was trained on."""
+        readout, meta = load_readout(folder)
+        if spec.get("representation") != "slots":
+            raise ckpt.CheckpointError(
+                f"--readout {folder} reads image slots; the DiT's latents are "
+                f"{spec.get('representation')!r}")
+        if readout.cfg.slot_dim != spec.get("slot_dim"):
+            raise ckpt.CheckpointError(f"--readout {folder} reads {readout.cfg.slot_dim}-D "
+                                       f"slots; the DiT's latents have {spec.get('slot_dim')}-D")
+        theirs, ours = meta.get("slot_checkpoint", ""), spec.get("slot_checkpoint", "")
+        if not _same_slot_model(theirs, ours, meta.get("slot_weights_sha256")):
+            raise ckpt.CheckpointError(f"--readout {folder} reads the slots of {theirs!r}; the "
+                                       f"DiT's latents are of {ours!r}")
+        return cls(readout, norm, diffusion)
+
+    def frame_weights(self, k: torch.Tensor) -> torch.Tensor:
+        """(B, T) levels -> (B, T) weights ``ab_t``, 0 where a frame was given clean."""
+        return torch.where(k > 0, self.diffusion.alpha_bar(k), torch.zeros(()))
+
+    def loss(self, x0_pred: torch.Tensor, x0: torch.Tensor, k: torch.Tensor) -> torch.Tensor:
+        """Denoised and true windows (B, T, S, D) in diffusion space, levels k (B, T) -> the
+        weighted squared distance (cm^2) of the readout's positions, summed over each kept
+        frame's slots and divided by all B T frames."""
+        w = self.frame_weights(k)
+        keep = w >= MIN_WEIGHT
+        if not keep.any():
+            return x0_pred.sum() * 0.0
+        got, _ = self.readout(self.norm.decode(x0_pred[keep]))                 # (F, S, 4)
+        with torch.no_grad():
+            want, logits = self.readout(self.norm.decode(x0[keep]))
+            sure = 1.0 - logits.softmax(-1)[..., self.readout.none_index]      # (F, S)
+        cm = CM.to(got)
+        err = (((got[..., :2] - want[..., :2]) * cm) ** 2).sum(-1)            # (F, S)
+        return (w[keep].to(err)[:, None] * sure.to(err) * err).sum() / w.numel()
