@@ -441,16 +441,18 @@ def main(argv: list[str] | None = None) -> int:
         from agents.idm.train import load_idm
         from agents.slotdit.latents import Latents
         from agents.slotdit.train import load_predictor
-        from agents.slots.readout import load_readout
+        from agents.slots.readout import load_readout_of
         from sandbox.atomic import write_text_atomic
 
         try:
             predictor = load_predictor(args.predictor, args.sampling_steps, args.guidance,
                                        args.schedule)
-            readout = load_readout(args.readout)[0] if args.readout else None
-            scores = score_plans(predictor, load_idm(args.idm), Latents.load(args.latents),
-                                 args.horizon, args.samples, args.every, args.guidance_scale,
-                                 args.seed, readout=readout)
+            lat = Latents.load(args.latents)
+            readout = (load_readout_of(args.readout, lat.spec, "--readout", "the latents")
+                       if args.readout else None)
+            scores = score_plans(predictor, load_idm(args.idm), lat, args.horizon,
+                                 args.samples, args.every, args.guidance_scale, args.seed,
+                                 readout=readout)
         except (CheckpointError, ValueError, FileNotFoundError) as exc:
             raise SystemExit(f"eval-plans: {exc}") from exc
         scores.update(predictor=args.predictor, idm=args.idm, latents=args.latents,

@@ -27,19 +27,11 @@ from typing import Any
 
 import torch
 
-from agents import checkpoint as ckpt
 from agents.slotdit.diffusion import Diffusion
 from agents.slotdit.latent_norm import LatentNorm
-from agents.slots.readout import CM, StateReadout, load_readout
+from agents.slots.readout import CM, StateReadout, load_readout_of
 
 MIN_WEIGHT = 0.25
-
-
-def _same_slot_model(theirs: str, ours: str, digest: str | None) -> bool:
-    """The same slot model: the same folder, or (named from elsewhere) the same weights."""
-    if theirs and ours and Path(theirs).resolve() == Path(ours).resolve():
-        return True
-    return bool(digest and ours and Path(ours).is_dir() and ckpt.weights_digest(ours) == digest)
 
 
 class ReadoutConsistency:
@@ -53,18 +45,7 @@ class ReadoutConsistency:
              diffusion: Diffusion) -> "ReadoutConsistency":
         """The readout in ``folder``, checked against the DiT's latents: image slots of the
         slot model it was trained on."""
-        readout, meta = load_readout(folder)
-        if spec.get("representation") != "slots":
-            raise ckpt.CheckpointError(
-                f"--readout {folder} reads image slots; the DiT's latents are "
-                f"{spec.get('representation')!r}")
-        if readout.cfg.slot_dim != spec.get("slot_dim"):
-            raise ckpt.CheckpointError(f"--readout {folder} reads {readout.cfg.slot_dim}-D "
-                                       f"slots; the DiT's latents have {spec.get('slot_dim')}-D")
-        theirs, ours = meta.get("slot_checkpoint", ""), spec.get("slot_checkpoint", "")
-        if not _same_slot_model(theirs, ours, meta.get("slot_weights_sha256")):
-            raise ckpt.CheckpointError(f"--readout {folder} reads the slots of {theirs!r}; the "
-                                       f"DiT's latents are of {ours!r}")
+        readout = load_readout_of(folder, spec, "--readout", "the DiT's latents")
         return cls(readout, norm, diffusion)
 
     def frame_weights(self, k: torch.Tensor) -> torch.Tensor:

@@ -158,6 +158,31 @@ def load_readout(folder: str | Path) -> tuple[StateReadout, dict[str, Any]]:
     return model.eval(), meta
 
 
+def _same_slot_model(theirs: str, ours: str, digest: str | None) -> bool:
+    """The same slot model: the same folder, or (named from elsewhere) the same weights."""
+    if theirs and ours and Path(theirs).resolve() == Path(ours).resolve():
+        return True
+    return bool(digest and ours and Path(ours).is_dir() and ckpt.weights_digest(ours) == digest)
+
+
+def load_readout_of(folder: str | Path, spec: dict[str, Any], what: str, ours: str
+                    ) -> StateReadout:
+    """The readout in ``folder`` (named ``what`` in errors), refused unless it reads the
+    latents of ``spec`` (named ``ours``): image slots of the slot model it was trained on."""
+    readout, meta = load_readout(folder)
+    if spec.get("representation") != "slots":
+        raise ckpt.CheckpointError(f"{what} {folder} reads image slots; {ours} are "
+                                   f"{spec.get('representation')!r}")
+    if readout.cfg.slot_dim != spec.get("slot_dim"):
+        raise ckpt.CheckpointError(f"{what} {folder} reads {readout.cfg.slot_dim}-D slots; "
+                                   f"{ours} have {spec.get('slot_dim')}-D")
+    theirs, slots = meta.get("slot_checkpoint", ""), spec.get("slot_checkpoint", "")
+    if not _same_slot_model(theirs, slots, meta.get("slot_weights_sha256")):
+        raise ckpt.CheckpointError(f"{what} {folder} reads the slots of {theirs!r}; {ours} "
+                                   f"are of {slots!r}")
+    return readout
+
+
 def position_errors(readout: StateReadout, slots: torch.Tensor, true: torch.Tensor
                     ) -> torch.Tensor:
     """How far apart the readout reads each object in ``slots`` and in the ``true`` slots it
