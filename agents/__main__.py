@@ -1,6 +1,6 @@
 """Training and scoring commands: ``python -m agents {train-slots,eval-slots,encode-latents,
-train-slotdit,imagine-latents,train-idm,train-readout,eval-plans,ship,plot-curves,
-plot-success} ...``.
+encode-text,train-slotdit,imagine-latents,train-idm,train-readout,eval-plans,ship,
+plot-curves,plot-success} ...``.
 
 Training commands set glibc's malloc to keep freed memory (``MALLOC_MMAP_MAX_=0``,
 ``MALLOC_TRIM_THRESHOLD_``, ``MALLOC_TOP_PAD_``), which more than halves CPU step times of
@@ -20,6 +20,9 @@ MALLOC_ENV = {"MALLOC_MMAP_MAX_": "0", "MALLOC_TRIM_THRESHOLD_": "100000000000",
               "MALLOC_TOP_PAD_": "1000000000"}
 TRAINING = ("train-slots", "train-slotdit", "encode-latents", "imagine-latents", "train-idm",
             "train-readout")
+# the commands whose networks may run on a GPU (``--device``; agents.device)
+ON_DEVICE = ("train-slots", "encode-latents", "train-slotdit", "train-idm", "imagine-latents",
+             "eval-plans")
 
 
 def _tune_malloc(argv: list[str]) -> None:
@@ -65,8 +68,13 @@ def _overrides(pairs: list[str]) -> dict:
 
 def _run_options(p: argparse.ArgumentParser, progress: bool = True) -> None:
     """The options the compute commands share: torch threads, a switch for the progress bar
-    (``progress``) and, for the training commands, one for the allocator tuning."""
+    (``progress``), for the training commands one for the allocator tuning and, where the
+    networks may run on a GPU, ``--device``."""
     p.add_argument("--threads", type=int, help="torch threads (default: all cores)")
+    if p.prog.split()[-1] in ON_DEVICE:
+        p.add_argument("--device", default="auto",
+                       help="auto (a CUDA GPU if torch sees one, else the CPU), cpu, cuda or "
+                            "cuda:N")
     if progress:
         p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     if p.prog.split()[-1] in TRAINING:            # the sub-command's name
@@ -128,6 +136,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=0)
     _run_options(p, progress=False)
 
+    p = sub.add_parser("encode-text",
+                       help="cache a frozen text encoder's outputs for the instructions of "
+                            "latents files (train-slotdit --text-features)")
+    p.add_argument("--latents", required=True, nargs="+", help="latents files (encode-latents)")
+    p.add_argument("--out", required=True, help="text features file (.safetensors)")
+    p.add_argument("--text-encoder", default="minilm", help="minilm (the default)")
+    _run_options(p, progress=False)
+
     p = sub.add_parser("train-slotdit", help="train the SlotDiT predictor on cached latents")
     p.add_argument("--latents", required=True, nargs="+",
                    help="one or more latents files from encode-latents (one slot model), "
@@ -145,6 +161,8 @@ def main(argv: list[str] | None = None) -> int:
                                      "0.001 per cm^2; not in SlotDiT)")
     p.add_argument("--init", help="fine-tune: start from this SlotDiT checkpoint's weights, "
                                   "architecture and diffusion settings (--set overrides these)")
+    p.add_argument("--text-features", help="the text encoder's outputs from encode-text, for a "
+                                           "machine where the encoder is not installed")
     p.add_argument("--steps", type=int, help="training steps (default 4000)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a DiT, diffusion or training field, e.g. --set hidden=256")
@@ -299,6 +317,14 @@ def main(argv: list[str] | None = None) -> int:
 
     if args.threads:
         torch.set_num_threads(args.threads)
+    device = None
+    if getattr(args, "device", None) is not None:
+        from agents.device import resolve
+
+        try:
+            device = resolve(args.device)
+        except ValueError as exc:
+            raise SystemExit(f"{args.command}: {exc}") from None
 
     if args.command == "train-slots":
         from agents.slots.config import preset
@@ -313,7 +339,8 @@ def main(argv: list[str] | None = None) -> int:
             raise SystemExit(f"bad slot config: {exc}") from exc
         result = train_slots(cfg, args.data, args.out, args.val_data, args.val_every,
                              args.ckpt_every, max_episodes=args.max_episodes,
-                             max_minutes=args.max_minutes, progress=not args.no_progress)
+                             max_minutes=args.max_minutes, progress=not args.no_progress,
+                             device=device)
         print(json.dumps({k: v for k, v in result.items()}, indent=2, default=str))
         return 0
 
@@ -342,7 +369,7 @@ def main(argv: list[str] | None = None) -> int:
             except CheckpointError as exc:
                 raise SystemExit(str(exc)) from exc
             lat = encode_slots(model, args.data, args.slots, args.seed, args.max_episodes,
-                               encoding=args.encoding)
+                               encoding=args.encoding, device=device)
         if args.frame_stride != 1:
             lat = lat.strided(args.frame_stride)
         if args.rest_frames:
@@ -389,10 +416,26 @@ def main(argv: list[str] | None = None) -> int:
             result = train_slotdit(args.latents, args.out, cfg, dcfg, tcfg, args.slot_checkpoint,
                                    args.val_latents, args.val_every, args.ckpt_every,
                                    progress=not args.no_progress, max_minutes=args.max_minutes,
-                                   init=args.init)
+                                   init=args.init, device=device,
+                                   text_features=args.text_features)
         except CheckpointError as exc:         # a missing, corrupt or mismatched --init
             raise SystemExit(str(exc)) from exc
+        except (ValueError, FileNotFoundError) as exc:  # bad latents, text features, --out
+            raise SystemExit(f"train-slotdit: {exc}") from exc
         print(json.dumps(result, indent=2, default=str))
+        return 0
+
+    if args.command == "encode-text":
+        from agents.slotdit.latents import Latents
+        from agents.slotdit.text import make_text_encoder, save_text_features
+
+        try:
+            texts = [t for f in args.latents for t in Latents.load(f).instructions]
+            encoder = make_text_encoder(args.text_encoder)
+            path = save_text_features(encoder, texts, args.out)
+        except (ValueError, FileNotFoundError, TypeError) as exc:
+            raise SystemExit(f"encode-text: {exc}") from exc
+        print(f"{len(set(texts))} instructions of {len(args.latents)} latents file(s) -> {path}")
         return 0
 
     if args.command == "train-idm":
@@ -405,7 +448,7 @@ def main(argv: list[str] | None = None) -> int:
         result = train_idm(args.latents, args.out, None, args.steps, args.batch_size, args.lr,
                            val_latents=args.val_latents, val_every=args.val_every,
                            progress=not args.no_progress, max_minutes=args.max_minutes,
-                           pairs=args.pairs, init=args.init, ahead=args.ahead)
+                           pairs=args.pairs, init=args.init, ahead=args.ahead, device=device)
         print(json.dumps(result, indent=2, default=str))
         return 0
 
@@ -429,7 +472,7 @@ def main(argv: list[str] | None = None) -> int:
         try:
             lat = imagine_file(args.latents, args.predictor, args.out, args.plans, args.horizon,
                                args.sampling_steps, args.seed, args.batch_size,
-                               progress=not args.no_progress)
+                               progress=not args.no_progress, device=device)
         except (CheckpointError, ValueError, FileNotFoundError) as exc:
             raise SystemExit(str(exc)) from exc
         print(f"{lat.num_episodes} plans of {args.horizon} frames -> {args.out}")
@@ -446,7 +489,7 @@ def main(argv: list[str] | None = None) -> int:
 
         try:
             predictor = load_predictor(args.predictor, args.sampling_steps, args.guidance,
-                                       args.schedule)
+                                       args.schedule).to(device)
             lat = Latents.load(args.latents)
             readout = (load_readout_of(args.readout, lat.spec, "--readout", "the latents")
                        if args.readout else None)

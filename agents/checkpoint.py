@@ -163,5 +163,7 @@ def save_train_state(folder: str | Path, state: dict[str, Any]) -> None:
 
 
 def load_train_state(folder: str | Path) -> dict[str, Any] | None:
+    """The training state in ``folder`` (None without one), on the CPU whatever device wrote
+    it: a run resumes on any device."""
     path = Path(folder) / TRAIN_STATE
-    return torch.load(path, weights_only=False) if path.is_file() else None
+    return torch.load(path, weights_only=False, map_location="cpu") if path.is_file() else None

@@ -71,11 +71,14 @@ def imagine(lat: Latents, predictor, plans: int, horizon: int = 9, seed: int = 0
 
 def imagine_file(latents: str | Path, predictor_dir: str | Path, out: str | Path, plans: int,
                  horizon: int = 9, sampling_steps: int | None = 10, seed: int = 0,
-                 batch_size: int = 128, progress: bool = True) -> Latents:
+                 batch_size: int = 128, progress: bool = True,
+                 device: str | torch.device = "cpu") -> Latents:
+    """``imagine`` on a latents file, the plans sampled on ``device`` (agents.device)."""
+    from agents.device import resolve
     from agents.slotdit.train import load_predictor
 
     lat = Latents.load(latents)
-    predictor = load_predictor(predictor_dir, sampling_steps)
+    predictor = load_predictor(predictor_dir, sampling_steps).to(resolve(device))
     source = predictor.spec.get("num_slots"), predictor.spec.get("slot_dim")
     if source != (None, None) and source != tuple(lat.slots.shape[1:]):
         raise ValueError(f"{predictor_dir} was trained on {source[0]} slots of {source[1]} "

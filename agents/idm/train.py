@@ -29,6 +29,7 @@ import numpy as np
 import torch
 
 from agents import checkpoint as ckpt
+from agents import device as devices
 from agents.idm.model import IDMConfig, InverseDynamics
 from agents.slotdit.latents import Latents, latent_files
 from agents.training_loop import Schedule, run_loop
@@ -94,9 +95,9 @@ def evaluate(model: InverseDynamics, lat: Latents, mean_action: torch.Tensor,
     err, base = [], []
     for i in range(0, len(idx), chunk):
         slots, actions = batch(lat, idx[i:i + chunk])
-        pred = model(slots)
+        pred = model(slots.to(mean_action.device)).cpu()
         err.append(((pred - actions) ** 2).sum(-1).flatten())
-        base.append(((mean_action - actions) ** 2).sum(-1).flatten())
+        base.append(((mean_action.cpu() - actions) ** 2).sum(-1).flatten())
     mse, mse_mean = float(torch.cat(err).mean()), float(torch.cat(base).mean())
     return {"mse": mse, "mean_predictor_mse": mse_mean, "ratio": mse / max(mse_mean, 1e-12),
             "transitions": int(len(idx))}
@@ -132,11 +133,13 @@ def train_idm(latents: str | Path | list[str | Path], out: str | Path,
               val_latents: str | Path | list[str | Path] | None = None, val_every: int = 500,
               seed: int = 0, progress: bool = True, max_minutes: float | None = None,
               pairs: str = "auto", init: str | Path | None = None,
-              ahead: int | None = None) -> dict[str, Any]:
-    """Train (or, with ``init``, fine-tune) an IDM. ``latents`` may be several files, e.g. the
+              ahead: int | None = None, device: str | torch.device = "cpu") -> dict[str, Any]:
+    """Train (or, with ``init``, fine-tune) an IDM, on ``device`` (agents.device; the latents
+    stay on the CPU and each batch is moved there). ``latents`` may be several files, e.g. the
     dataset's true latents and ``imagine-latents`` plans made from them; transitions are drawn
     uniformly from all of them. Without ``val_latents`` the last 10% of each file's episodes are
     held out."""
+    dev = devices.resolve(device)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     files = latent_files(latents)
@@ -157,7 +160,8 @@ def train_idm(latents: str | Path | list[str | Path], out: str | Path,
     idx = transitions(train, pairs, ahead)
     model.set_action_stats(train.actions[torch.as_tensor(idx[:, 0])])
     init_fact = _init_from(model, init, lat.spec) if init is not None else None
-    mean_action = train.actions[torch.as_tensor(idx[:, 0])].mean(0)
+    model.to(dev)
+    mean_action = train.actions[torch.as_tensor(idx[:, 0])].mean(0).to(dev)
     opt = torch.optim.Adam(model.parameters(), lr=lr)
     step, wall = 0, 0.0
     state = ckpt.load_train_state(out)
@@ -180,13 +184,13 @@ def train_idm(latents: str | Path | list[str | Path], out: str | Path,
                                   else "held out"),
              "pairs": pairs, **({"ahead": ahead} if ahead is not None else {}),
              "train_transitions": int(len(idx)), "lr": lr, "batch_size": batch_size,
-             "grad_clip": grad_clip, "seed": seed,
+             "grad_clip": grad_clip, "seed": seed, **devices.describe(dev),
              **({"init": init_fact} if init_fact else {})}
 
     def train_step(step: int) -> dict[str, float]:
         rng = np.random.default_rng([seed, step])
         slots, actions = batch(train, idx[rng.integers(0, len(idx), batch_size)])
-        loss = model.loss(slots, actions)
+        loss = model.loss(slots.to(dev), actions.to(dev))
         opt.zero_grad(set_to_none=True)
         loss.backward()
         torch.nn.utils.clip_grad_norm_(model.parameters(), grad_clip)
@@ -206,6 +210,7 @@ def train_idm(latents: str | Path | list[str | Path], out: str | Path,
 
     return run_loop(out, "train-idm", Schedule(steps, val_every, max_minutes=max_minutes),
                     train_step, validate, checkpoint, start=(step, wall),
+                    train_fields=["loss"],
                     val_fields=["mse", "mean_predictor_mse", "ratio", "transitions",
                                 "train_loss"],
                     describe=lambda s: f"held-out MSE {s['mse']:.3g}, ratio {s['ratio']:.3f}",

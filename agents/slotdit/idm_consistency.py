@@ -65,6 +65,11 @@ class IDMConsistency:
                                        f"actions; the latents hold {action_dim}-D actions")
         return cls(idm, norm, diffusion)
 
+    def to(self, device: torch.device | str) -> "IDMConsistency":
+        """The IDM moved to ``device`` (the DiT's); ``norm`` must already be there."""
+        self.idm.to(device)
+        return self
+
     def pair_weights(self, k: torch.Tensor) -> torch.Tensor:
         """(B, T) levels -> (B, T - 1) weights ``ab_t * ab_{t+1}``."""
         ab = self.diffusion.alpha_bar(k)

@@ -16,7 +16,7 @@ training latents and stored in the checkpoint (``latent_norm`` in its config).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import torch
@@ -60,6 +60,11 @@ class LatentNorm:
     def decode(self, z: torch.Tensor) -> torch.Tensor:
         """Diffusion space (..., D) -> slot space."""
         return (z / self.gain) @ self.basis.T + self.mean
+
+    def to(self, device: torch.device | str) -> "LatentNorm":
+        """The same map with its tensors on ``device``."""
+        return replace(self, mean=self.mean.to(device), basis=self.basis.to(device),
+                       gain=self.gain.to(device))
 
     def to_dict(self) -> dict[str, Any]:
         if self.kind == "scale":

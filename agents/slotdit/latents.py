@@ -172,13 +172,17 @@ ENCODINGS = ("recurrent", "fresh")
 @torch.no_grad()
 def encode_slots(model, root: str | Path, checkpoint: str = "", seed: int = 0,
                  max_episodes: int | None = None, progress: bool = True,
-                 encoding: str = "recurrent") -> Latents:
-    """Slots of every frame from a frozen slot model (``agents.slots.model.SlotModel``)."""
+                 encoding: str = "recurrent", device: str | torch.device = "cpu") -> Latents:
+    """Slots of every frame from a frozen slot model (``agents.slots.model.SlotModel``),
+    encoded on ``device`` (agents.device; the model is moved there and the slots come back
+    to the CPU)."""
+    from agents.device import resolve
     from agents.slots.clips import EpisodeClips
 
     if encoding not in ENCODINGS:
         raise ValueError(f"encoding must be one of {', '.join(ENCODINGS)}, got {encoding!r}")
-    model.eval()
+    model.eval().to(resolve(device))
+    dev = next(model.parameters()).device
     data = SandboxDataset(root)
     if checkpoint:
         from agents.control.checkpoints import check_framing
@@ -189,10 +193,12 @@ def encode_slots(model, root: str | Path, checkpoint: str = "", seed: int = 0,
     for e, frames in enumerate(tqdm(clips.frames, desc="encoding slots", unit="ep",
                                     disable=not progress)):
         gen = torch.Generator().manual_seed(seed * 1_000_003 + e)
+        frames = frames.to(dev)
         if encoding == "fresh":       # every frame a one-frame clip
-            slots.append(model.encode(frames[:, None], generator=gen, preprocessed=True)[:, 0])
+            out = model.encode(frames[:, None], generator=gen, preprocessed=True)[:, 0]
         else:
-            slots.append(model.encode(frames[None], generator=gen, preprocessed=True)[0])
+            out = model.encode(frames[None], generator=gen, preprocessed=True)[0]
+        slots.append(out.cpu())
         a, s = _episode_rows(data, e)
         actions.append(torch.from_numpy(a))
         effector.append(torch.from_numpy(s))

@@ -48,6 +48,11 @@ class ReadoutConsistency:
         readout = load_readout_of(folder, spec, "--readout", "the DiT's latents")
         return cls(readout, norm, diffusion)
 
+    def to(self, device: torch.device | str) -> "ReadoutConsistency":
+        """The readout moved to ``device`` (the DiT's); ``norm`` must already be there."""
+        self.readout.to(device)
+        return self
+
     def frame_weights(self, k: torch.Tensor) -> torch.Tensor:
         """(B, T) levels -> (B, T) weights ``ab_t``, 0 where a frame was given clean."""
         return torch.where(k > 0, self.diffusion.alpha_bar(k), torch.zeros(()))

@@ -7,7 +7,10 @@ padding mask ``(B, L)`` bool (True = real token), with L = ``max_tokens`` exactl
   (384-d), the offline default;
 - ``T5Text``: a frozen T5 encoder from a local ``save_pretrained`` folder (the paper: t5-small,
   512-d);
-- ``WordText``: a small trainable word-level Transformer, after TextOCVP's TransformerTextEncoder.
+- ``WordText``: a small trainable word-level Transformer, after TextOCVP's TransformerTextEncoder;
+- ``TextFeatures``: a frozen encoder's outputs for a fixed set of instructions, read from a
+  file (``save_text_features``; ``python -m agents encode-text``), for training where the
+  encoder is not installed (a GPU node); its ``config()`` is the encoder's.
 
 Text is normalised (lower-cased, stripped) first. The frozen encoders cache their outputs per
 normalised instruction, on the CPU. Their pretrained network is kept outside the module tree, so
@@ -20,6 +23,7 @@ both for text dropout in training and for the unconditional branch of classifier
 
 from __future__ import annotations
 
+import json
 import math
 import re
 from collections.abc import Iterable
@@ -247,6 +251,80 @@ class WordText(TextEncoder):
 
 
 _KINDS: dict[str, type[TextEncoder]] = {"minilm": MiniLMText, "t5": T5Text, "words": WordText}
+
+
+class TextFeatures(TextEncoder):
+    """A frozen encoder's token states for the instructions of a file written by
+    ``save_text_features``. Stands in for that encoder where it is not installed: the same
+    outputs, and ``config()`` is the encoder's, so a checkpoint trained with it loads the
+    encoder itself. An instruction not in the file is refused."""
+
+    trainable = False
+
+    def __init__(self, path: str | Path) -> None:
+        super().__init__()
+        from safetensors import safe_open
+
+        self.path = Path(path)
+        if not self.path.is_file():
+            raise FileNotFoundError(f"no text features at {self.path}; write them with "
+                                    f"`python -m agents encode-text`")
+        with safe_open(str(self.path), "pt") as f:
+            meta = f.metadata() or {}
+            if "encoder" not in meta:
+                raise ValueError(f"{self.path} is not a text features file (no encoder in its "
+                                 f"metadata)")
+            self.tokens, self.masks = f.get_tensor("tokens"), f.get_tensor("mask").bool()
+        self._config = json.loads(meta["encoder"])
+        self.kind = self._config["kind"]
+        self.index = {t: i for i, t in enumerate(json.loads(meta["instructions"]))}
+        self.dim, self.max_tokens = int(self.tokens.shape[2]), int(self.tokens.shape[1])
+        # Empty, not saved: only tracks the device that .to() moved this module to.
+        self.register_buffer("_anchor", torch.empty(0), persistent=False)
+
+    def forward(self, texts: list[str]) -> tuple[torch.Tensor, torch.Tensor]:
+        keys = [normalise(t) for t in texts]
+        missing = sorted({k for k in keys if k not in self.index})
+        if missing:
+            raise ValueError(f"{len(missing)} instruction(s) are not in the text features "
+                             f"{self.path} (e.g. {missing[:3]}); write them again with "
+                             f"`python -m agents encode-text` from these latents")
+        idx = torch.tensor([self.index[k] for k in keys], dtype=torch.long)
+        device = self._anchor.device
+        return self.tokens[idx].to(device), self.masks[idx].to(device)
+
+    def config(self) -> dict[str, Any]:
+        return dict(self._config)
+
+
+def save_text_features(encoder: TextEncoder, instructions: Iterable[str], path: str | Path
+                       ) -> Path:
+    """Write a frozen ``encoder``'s token states of the unique normalised ``instructions``
+    to ``path`` (safetensors; the encoder's config and the instructions in its metadata)."""
+    from safetensors.torch import save_file
+
+    from sandbox.atomic import atomic_path
+
+    if encoder.trainable:
+        raise ValueError(f"text features are a frozen encoder's; {encoder.kind!r} is trained "
+                         f"with the DiT")
+    unique = sorted({normalise(t) for t in instructions})
+    if not unique:
+        raise ValueError("no instructions to encode")
+    tokens, masks = [], []
+    with torch.no_grad():
+        for i in range(0, len(unique), 256):
+            tok, mask = encoder(unique[i:i + 256])
+            tokens.append(tok.float().cpu())
+            masks.append(mask.cpu())
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    meta = {"encoder": json.dumps(encoder.config()), "instructions": json.dumps(unique)}
+    with atomic_path(path) as tmp:
+        save_file({"tokens": torch.cat(tokens).contiguous(),
+                   "mask": torch.cat(masks).to(torch.uint8).contiguous()}, str(tmp),
+                  metadata=meta)
+    return path
 
 
 def make_text_encoder(kind: str, **kwargs: Any) -> TextEncoder:

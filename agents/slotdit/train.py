@@ -32,6 +32,7 @@ import numpy as np
 import torch
 
 from agents import checkpoint as ckpt
+from agents import device as devices
 from agents.config import ConfigMixin
 from agents.slotdit.diffusion import Diffusion, DiffusionConfig
 from agents.slotdit.idm_consistency import IDMConsistency
@@ -39,7 +40,7 @@ from agents.slotdit.latent_norm import LatentNorm
 from agents.slotdit.latents import Latents, latent_files
 from agents.slotdit.model import DiTConfig, SlotDiT, deepen_state
 from agents.slotdit.readout_consistency import ReadoutConsistency
-from agents.slotdit.text import TextEncoder, make_text_encoder
+from agents.slotdit.text import TextEncoder, TextFeatures, make_text_encoder
 from agents.training_loop import Schedule, run_loop
 
 KIND = "slotdit"
@@ -118,15 +119,27 @@ class Predictor:
     norm: LatentNorm
     spec: dict[str, Any]
 
+    @property
+    def device(self) -> torch.device:
+        return next(self.net.parameters()).device
+
+    def to(self, device: torch.device | str) -> "Predictor":
+        """The network and the latent map moved to ``device`` (sampling runs there)."""
+        self.net.to(device)
+        self.norm = self.norm.to(device)
+        return self
+
     @torch.no_grad()
     def rollout(self, context: torch.Tensor, horizon: int, instructions: list[str],
                 guidance_scale: float | None = None, generator: torch.Generator | None = None,
                 text_cache: TextCache | None = None) -> torch.Tensor:
-        """Context latents (B, C, S, D) -> generated latents (B, horizon, S, D)."""
+        """Context latents (B, C, S, D) -> generated latents (B, horizon, S, D), sampled on
+        the network's device and returned on the context's."""
+        dev = self.device
         tok, mask = (text_cache or self.text)(instructions)
-        out = self.diffusion.rollout(self.net, self.norm.encode(context), horizon, tok, mask,
-                                     guidance_scale, generator)
-        return self.norm.decode(out)
+        out = self.diffusion.rollout(self.net, self.norm.encode(context.to(dev)), horizon,
+                                     tok.to(dev), mask.to(dev), guidance_scale, generator)
+        return self.norm.decode(out).to(context.device)
 
 
 def save_predictor(folder: Path, net: SlotDiT, dcfg: DiffusionConfig, text: TextEncoder,
@@ -252,8 +265,9 @@ def train_slotdit(latents: str | Path | list[str | Path], out: str | Path, cfg: 
                   slot_checkpoint: str | Path | None = None,
                   val_latents: str | Path | None = None, val_every: int = 500,
                   ckpt_every: int = 500, log_every: int = 10, progress: bool = True,
-                  max_minutes: float | None = None, init: str | Path | None = None
-                  ) -> dict[str, Any]:
+                  max_minutes: float | None = None, init: str | Path | None = None,
+                  device: str | torch.device = "cpu",
+                  text_features: str | Path | None = None) -> dict[str, Any]:
     """Train (or resume, from ``out``'s train state) a SlotDiT on cached latents. ``init``
     fine-tunes: a SlotDiT checkpoint of the same architecture (or of a depth that divides
     this run's: its blocks repeated with closed gates, ``deepen_state``) and latents whose
@@ -261,7 +275,11 @@ def train_slotdit(latents: str | Path | list[str | Path], out: str | Path, cfg: 
     ``latent_norm`` kind, or any map with a ``latent_gain`` other than 1, is fitted afresh,
     and the weights only give the network a start).
     ``latents`` may be several files of one slot model (e.g. oracle episodes and episodes
-    that start after a random prefix), whose windows are drawn together."""
+    that start after a random prefix), whose windows are drawn together. ``device``
+    (``agents.device``): where the networks run; the latents stay on the CPU and each batch
+    is moved there. ``text_features`` (``encode-text``): the text encoder's outputs read from
+    that file, for a machine where the encoder is not installed."""
+    dev = devices.resolve(device)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     files = latent_files(latents)
@@ -277,7 +295,13 @@ def train_slotdit(latents: str | Path | list[str | Path], out: str | Path, cfg: 
     if dcfg.window != cfg.window:
         raise ValueError(f"the diffusion window ({dcfg.window}) and the DiT window "
                          f"({cfg.window}) differ")
-    text = make_text_encoder(tcfg.text_encoder)
+    if text_features is None:
+        text = make_text_encoder(tcfg.text_encoder)
+    else:
+        text = TextFeatures(text_features)
+        if text.kind != tcfg.text_encoder:
+            raise ValueError(f"the text features {text_features} are of a {text.kind!r} "
+                             f"encoder; this run's text_encoder is {tcfg.text_encoder!r}")
     cfg = cfg.with_(text_dim=text.dim, text_tokens=text.max_tokens)
     init_depth = None if init is None else _init_depth(init, cfg)
     init_meta = None if init is None else ckpt.read_init(
@@ -311,6 +335,7 @@ def train_slotdit(latents: str | Path | list[str | Path], out: str | Path, cfg: 
         norm = theirs if theirs.kind == tcfg.latent_norm else None
     if norm is None:                           # fitted only where the init's is not taken
         norm = LatentNorm.fit(train.slots, tcfg.latent_norm, tcfg.latent_gain)
+    norm = norm.to(dev)
     cache = TextCache(text, train.instructions + val.instructions)
     torch.manual_seed(tcfg.seed)
     net = SlotDiT(cfg)
@@ -318,15 +343,16 @@ def train_slotdit(latents: str | Path | list[str | Path], out: str | Path, cfg: 
         # the init's EMA weights start both copies (laid out deeper where the run is deeper)
         ckpt.load_weights(init, net, adapt=None if init_depth == cfg.depth else
                           lambda st: deepen_state(st, init_depth, cfg.depth))
+    net.to(dev)
     ema = copy.deepcopy(net).requires_grad_(False)
     diffusion = Diffusion(dcfg)
     consistency = None
     if tcfg.idm and tcfg.idm_weight > 0:
         consistency = IDMConsistency.load(tcfg.idm, lat.spec, int(lat.actions.shape[1]), norm,
-                                          diffusion)
+                                          diffusion).to(dev)
     readout_term = None
     if tcfg.readout and tcfg.readout_weight > 0:
-        readout_term = ReadoutConsistency.load(tcfg.readout, lat.spec, norm, diffusion)
+        readout_term = ReadoutConsistency.load(tcfg.readout, lat.spec, norm, diffusion).to(dev)
     opt = torch.optim.AdamW(net.parameters(), lr=tcfg.lr, weight_decay=0.0)
     step, wall = 0, 0.0
     state = ckpt.load_train_state(out)
@@ -344,19 +370,22 @@ def train_slotdit(latents: str | Path | list[str | Path], out: str | Path, cfg: 
              "val_latents_file": str(val_latents or "held out"),
              "train_episodes": train.num_episodes,
              "val_episodes": n_val, "windows": int(len(windows)), "train": asdict(tcfg),
-             "init": init_fact}
+             "init": init_fact, **devices.describe(dev),
+             **({"text_features_file": str(text_features)} if text_features else {})}
     val_pred = Predictor(ema, Diffusion(replace(dcfg, sampling_steps=tcfg.val_sampling_steps)),
                          text, norm, lat.spec)
     horizons = [f"{m}_{h}" for h in HORIZONS for m in ("mse", "n")]
+    offsets = torch.arange(cfg.window)
 
     def train_step(step: int) -> dict[str, float]:
         rng = np.random.default_rng([tcfg.seed, step])
         pick = windows[rng.integers(0, len(windows), tcfg.batch_size)]
-        starts = [int(train.offsets[e]) + st for e, st in pick]
-        x0 = torch.stack([train.slots[s:s + cfg.window] for s in starts])
-        x0 = norm.encode(x0)
+        starts = train.offsets[torch.as_tensor(pick[:, 0])] + torch.as_tensor(pick[:, 1])
+        frames = starts[:, None] + offsets                                   # (B, T)
+        x0 = norm.encode(train.slots[frames].to(dev))
         tok, mask = cache([train.instructions[e] for e, _ in pick])
-        null = torch.from_numpy(rng.random(tcfg.batch_size) < tcfg.text_dropout)
+        tok, mask = tok.to(dev), mask.to(dev)
+        null = torch.from_numpy(rng.random(tcfg.batch_size) < tcfg.text_dropout).to(dev)
         gen = torch.Generator().manual_seed(tcfg.seed * 1_000_003 + step)
         lr = lr_at(tcfg, step)
         for g in opt.param_groups:
@@ -364,7 +393,7 @@ def train_slotdit(latents: str | Path | list[str | Path], out: str | Path, cfg: 
         loss, x0_pred, k = diffusion.loss_terms(net, x0, tok, mask, null, gen)
         total, logs = loss, {}
         if consistency is not None:        # the action between frames a and a + 1 is row a's
-            acts = torch.stack([train.actions[s:s + cfg.window - 1] for s in starts])
+            acts = train.actions[frames[:, :-1]].to(dev)
             idm_loss = consistency.loss(x0_pred, k, acts)
             total = total + tcfg.idm_weight * idm_loss
             logs["idm_loss"] = float(idm_loss.detach())

@@ -99,9 +99,9 @@ def centre_slots(centres: torch.Tensor, labels: torch.Tensor, classes: list[list
     only among slots 0..S-2."""
     cent, seen = object_centroids(labels, classes)
     with torch.no_grad():
-        c = centres.detach().cpu()
+        c = centres.detach()
         d = ((c[:, :, :, None] - cent[:, :, None]) ** 2).sum(-1)       # (B, T, S, K-1)
-        cost = (d * seen[:, :, None].float()).sum(1).numpy()            # (B, S, K-1)
+        cost = (d * seen[:, :, None].float()).sum(1).cpu().numpy()      # (B, S, K-1)
     out = []
     for i, cls in enumerate(classes):
         assign = np.empty(len(cls), dtype=int)
@@ -163,10 +163,11 @@ def object_centroids(labels: torch.Tensor, classes: list[list[int]]
     (B, T, K-1) whether the class is visible in that frame."""
     b, t, h, w = labels.shape
     k = max((len(c) for c in classes), default=0)
-    ys = ((torch.arange(h) + 0.5) / h).view(h, 1)
-    xs = ((torch.arange(w) + 0.5) / w).view(1, w)
-    cent = torch.zeros(b, t, k, 2)
-    seen = torch.zeros(b, t, k, dtype=torch.bool)
+    dev = labels.device
+    ys = ((torch.arange(h, device=dev) + 0.5) / h).view(h, 1)
+    xs = ((torch.arange(w, device=dev) + 0.5) / w).view(1, w)
+    cent = torch.zeros(b, t, k, 2, device=dev)
+    seen = torch.zeros(b, t, k, dtype=torch.bool, device=dev)
     for i, cls in enumerate(classes):
         for j, v in enumerate(cls):
             mk = (labels[i] == v).float()
@@ -185,7 +186,8 @@ def centre_loss(centres: torch.Tensor, labels: torch.Tensor, classes: list[list[
     errs = []
     for i, a in enumerate(assign):
         if len(a):
-            d = ((centres[i][:, torch.as_tensor(a)] - cent[i, :, :len(a)]) ** 2).sum(-1)
+            idx = torch.as_tensor(a, device=centres.device)
+            d = ((centres[i][:, idx] - cent[i, :, :len(a)]) ** 2).sum(-1)
             errs.append(d[seen[i, :, :len(a)]])
     errs = [e for e in errs if e.numel()]
     return torch.cat(errs).mean() if errs else centres.new_zeros(())

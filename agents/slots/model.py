@@ -176,8 +176,9 @@ class LearnedRandomInit(nn.Module):
             self.sigma = nn.Parameter(torch.empty(1, 1, dim).uniform_(-bound, bound))
 
     def forward(self, batch: int, generator: torch.Generator | None = None) -> torch.Tensor:
-        noise = torch.randn(batch, self.num_slots, self.mu.shape[-1], generator=generator,
-                            device=self.mu.device)
+        # drawn on the CPU (the generator's device), so any device draws the same slots
+        noise = torch.randn(batch, self.num_slots, self.mu.shape[-1],
+                            generator=generator).to(self.mu)
         return self.mu + self.sigma * noise
 
 

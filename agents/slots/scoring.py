@@ -21,11 +21,12 @@ from agents.slots.model import SlotModel
 def run_clips(model: SlotModel, frames: torch.Tensor, seed: int = 0
               ) -> tuple[torch.Tensor, torch.Tensor]:
     """Preprocessed uint8 clips (B, T, 3, h, w) -> reconstructions (B, T, 3, h, w) in [0, 1]
-    and image-size masks (B, T, S, h, w)."""
+    and image-size masks (B, T, S, h, w), run on the model's device and returned on the CPU."""
     gen = torch.Generator().manual_seed(seed)
-    slots = model.encode(frames, generator=gen, preprocessed=True)
+    device = next(model.parameters()).device
+    slots = model.encode(frames.to(device), generator=gen, preprocessed=True)
     recon, masks = model.decode(slots)
-    return recon, model.masks_at_image_size(masks)
+    return recon.cpu(), model.masks_at_image_size(masks).cpu()
 
 
 @torch.no_grad()

@@ -21,6 +21,7 @@ import numpy as np
 import torch
 
 from agents import checkpoint as ckpt
+from agents import device as devices
 from agents.slots.clips import EpisodeClips
 from agents.slots.config import SlotConfig
 from agents.slots.model import SlotModel
@@ -68,8 +69,11 @@ def train_slots(cfg: SlotConfig, data: str | Path, out: str | Path,
                 val_data: str | Path | None = None, val_every: int = 250,
                 ckpt_every: int = 250, log_every: int = 10, val_clips: int = 64,
                 max_episodes: int | None = None, max_minutes: float | None = None,
-                progress: bool = True, dinov2: torch.nn.Module | None = None) -> dict[str, Any]:
-    """Train (or resume) into ``out``; returns the last validation scores."""
+                progress: bool = True, dinov2: torch.nn.Module | None = None,
+                device: str | torch.device = "cpu") -> dict[str, Any]:
+    """Train (or resume) into ``out`` on ``device`` (agents.device; the clips stay on the
+    CPU and each batch is moved there); returns the last validation scores."""
+    dev = devices.resolve(device)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     if (out / ckpt.CONFIG).exists():
@@ -92,6 +96,7 @@ def train_slots(cfg: SlotConfig, data: str | Path, out: str | Path,
     windows = val.windows(cfg.clip_length)
     windows = [windows[i] for i in np.linspace(0, len(windows) - 1,
                                                 min(val_clips, len(windows))).astype(int)]
+    model.to(dev)
     params = [p for p in model.parameters() if p.requires_grad]
     opt = torch.optim.Adam(params, lr=cfg.lr)
     step, wall = 0, 0.0
@@ -101,7 +106,8 @@ def train_slots(cfg: SlotConfig, data: str | Path, out: str | Path,
         opt.load_state_dict(state["optimizer"])
         step, wall = int(state["step"]), float(state["wall_s"])
     facts = {"data": str(data), "val_data": str(val_data) if val_data else "held out",
-             "train_frames": train_clips.num_frames, "train_episodes": len(train_clips.frames)}
+             "train_frames": train_clips.num_frames, "train_episodes": len(train_clips.frames),
+             **devices.describe(dev)}
     save_model(out, model, **facts, steps=step, wall_s=wall)
     losses = ["loss", "image_loss", "feature_loss", "mask_loss"]
 
@@ -113,6 +119,7 @@ def train_slots(cfg: SlotConfig, data: str | Path, out: str | Path,
         lr = lr_at(cfg, step)
         for g in opt.param_groups:
             g["lr"] = lr
+        frames, labels = frames.to(dev), labels.to(dev)
         result = model(frames, labels if cfg.mask_supervision else None, gen,
                        preprocessed=True,
                        order=cfg.warmup_order if step < cfg.fixed_order_steps else "matched")

@@ -234,3 +234,44 @@ def test_cli_fine_tune_keeps_the_inits_architecture_and_diffusion_recipe(lt_data
         main([*common, "--out", str(tmp_path / "d"), "--preset", "cpu"])
     with pytest.raises(SystemExit, match="another architecture"):
         main([*common, "--out", str(tmp_path / "e"), "--set", "hidden=48"])
+
+
+def test_training_from_text_features_takes_the_encoders_steps_without_the_encoder(
+        lt_dataset, tmp_path, monkeypatch):
+    """``encode-text`` then ``train-slotdit --text-features``: the same losses as with the
+    encoder, no encoder built, and a checkpoint that loads the encoder as usual."""
+    from agents.__main__ import main
+    from agents.slotdit import train as train_module
+
+    lat = state_slots(lt_dataset, progress=False)
+    lat_path = lat.save(tmp_path / "state.safetensors")
+    feats = tmp_path / "text.safetensors"
+    assert main(["encode-text", "--latents", str(lat_path), "--out", str(feats)]) == 0
+    tcfg = TrainConfig(steps=3, batch_size=4, val_episodes=2, val_sampling_steps=2,
+                       warmup_steps=1)
+    train_slotdit(lat_path, tmp_path / "enc", TINY, DIFF, tcfg, log_every=1, progress=False)
+
+    def no_encoder(*args, **kwargs):
+        raise AssertionError("the text encoder was built")
+
+    monkeypatch.setattr(train_module, "make_text_encoder", no_encoder)
+    train_slotdit(lat_path, tmp_path / "feat", TINY, DIFF, tcfg, log_every=1, progress=False,
+                  text_features=feats)
+    monkeypatch.undo()
+    losses = {r: [row["loss"] for row in csv.DictReader(open(tmp_path / r / "train.csv"))]
+              for r in ("enc", "feat")}
+    assert losses["feat"] == losses["enc"] and len(losses["enc"]) == 3
+    meta = json.loads((tmp_path / "feat" / "config.json").read_text())
+    assert meta["text"] == {"kind": "minilm", "max_tokens": 20}
+    assert meta["text_features_file"] == str(feats)
+    assert load_predictor(tmp_path / "feat").text.kind == "minilm"
+    part = lat.split([0]).save(tmp_path / "one.safetensors")
+    assert main(["encode-text", "--latents", str(part), "--out", str(tmp_path / "one.st")]) == 0
+    with pytest.raises(SystemExit, match="train-slotdit: .* not in the text features"):
+        main(["train-slotdit", "--latents", str(lat_path), "--out", str(tmp_path / "x"),
+              "--text-features", str(tmp_path / "one.st"), "--steps", "1", "--no-progress",
+              "--no-malloc-tuning", "--set", "hidden=32", "--set", "depth=1", "--set",
+              "heads=2"])
+    with pytest.raises(ValueError, match="of a 'minilm' encoder; this run's text_encoder is 't5'"):
+        train_slotdit(lat_path, tmp_path / "t5", TINY, DIFF, TrainConfig(
+            **{**tcfg.__dict__, "text_encoder": "t5"}), progress=False, text_features=feats)

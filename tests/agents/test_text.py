@@ -1,5 +1,5 @@
 """Text encoders for SlotDiT: the real MiniLM weights, a tiny offline T5, the word-level
-Transformer, the null caption and the factory."""
+Transformer, text features cached in a file, the null caption and the factory."""
 
 import copy
 import json
@@ -9,7 +9,8 @@ import torch
 import torch.nn.functional as F
 
 from agents.slotdit.text import (PAD_ID, UNK_ID, MiniLMText, NullCaption, T5Text, TextEncoder,
-                                 WordText, build_vocab, make_text_encoder, normalise)
+                                 TextFeatures, WordText, build_vocab, make_text_encoder, normalise,
+                                 save_text_features)
 
 SENTENCE = "push the red moon to the blue cube"
 SWAPPED = "push the blue cube to the red moon"
@@ -75,6 +76,29 @@ def test_minilm_different_instructions_differ(minilm):
     assert not torch.allclose(tokens[0], tokens[1], atol=1e-3)
     sim = F.cosine_similarity(pooled[:, None], pooled[None], dim=-1)
     assert sim[0, 1] < 0.999 and sim[0, 2] < sim[0, 1]
+
+
+def test_text_features_give_the_encoders_outputs_and_refuse_other_texts(minilm, tmp_path):
+    path = save_text_features(minilm, [SENTENCE, SWAPPED, "  PUSH the red moon to the blue cube"],
+                              tmp_path / "text.safetensors")
+    feats = TextFeatures(path)
+    assert not feats.trainable and feats.config() == minilm.config()
+    assert (feats.kind, feats.dim, feats.max_tokens) == ("minilm", 384, 20)
+    assert sorted(feats.index) == sorted({SENTENCE, SWAPPED})     # normalised, unique
+    tok, mask = feats([SWAPPED, "Push the red moon to the blue cube "])
+    want_tok, want_mask = minilm([SWAPPED, SENTENCE])
+    assert torch.equal(tok, want_tok) and torch.equal(mask, want_mask)
+    with pytest.raises(ValueError, match="1 instruction.*not in the text features.*encode-text"):
+        feats([SENTENCE, "push the green star"])
+    with pytest.raises(ValueError, match="'words' is trained with the DiT"):
+        save_text_features(WordText(["push"]), [SENTENCE], tmp_path / "w.safetensors")
+    with pytest.raises(FileNotFoundError, match="encode-text"):
+        TextFeatures(tmp_path / "none.safetensors")
+    from safetensors.torch import save_file
+
+    save_file({"tokens": tok}, str(tmp_path / "other.safetensors"))
+    with pytest.raises(ValueError, match="not a text features file"):
+        TextFeatures(tmp_path / "other.safetensors")
 
 
 def test_minilm_frozen_and_outside_the_module_tree(minilm):
