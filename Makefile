@@ -5,7 +5,7 @@ VPY    := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 export MUJOCO_GL ?= egl
 
-.PHONY: setup demo test bench oracle-table cliport-table cliport-bench agent-bench paper-control clean
+.PHONY: setup demo test bench oracle-table cliport-table cliport-bench agent-bench train-bench paper-control clean
 
 $(STAMP): pyproject.toml
 	test -x $(VPY) || $(PY) -m venv $(VENV)
@@ -51,6 +51,13 @@ cliport-bench: $(STAMP)
 # SlotDiT agent throughput: steps/s, episodes/hour, the encode/sample/IDM/IK/physics split.
 agent-bench: $(STAMP)
 	$(VPY) bench/agent_speed.py --agent slotdit --episodes 4 --workers 2
+
+# Training throughput of SlotDiT and the IDM (steps/s, windows/s) on the CPU and, where torch
+# sees one, the GPU (DEVICES="cpu cuda").
+DEVICES ?= auto
+train-bench: $(STAMP)
+	$(VPY) bench/train_speed.py $(foreach d,$(DEVICES),--device $(d)) --batch 32 --batch 128 \
+	  --steps 60
 
 # The paper's robot-control grid for one agent (AGENT=slotdit, slotdit-state, gt-slots, ...);
 # AGENT_OPTIONS="sampling_steps=10 execute=3" passes --agent-option for each.

@@ -7,11 +7,14 @@ Timing does not depend on the values, so the latents are random and the instruct
 features are random too where the MiniLM package is not installed (a GPU node; the table
 says which). Steps 1-10 are left out (warm-up: allocations, CUDA kernels); the rate is taken
 from ``train.csv``'s wall clock over the steps after, and the validation at the end is not
-counted. On a CUDA device the peak GPU memory is given. Usage::
+counted. On a CUDA device the peak GPU memory is given, and with ``--check-against-cpu N``
+the first N steps' losses are compared with the same run's on the CPU (the same batches,
+levels and noise: they differ only as the devices' arithmetic does). The script needs none of
+the simulator's packages, so it runs on a GPU node with torch alone (``PYTHONPATH=.``). Usage::
 
     python bench/train_speed.py --device cpu --batch 32 --batch 128 --steps 60
-    python bench/train_speed.py --device cuda --dit-preset cpu --dit-preset paper \\
-        --batch 32 --batch 256 --steps 300 --out bench/results/train_speed_gpu.json
+    PYTHONPATH=. python bench/train_speed.py --device cuda --dit-preset cpu --dit-preset paper \\
+        --batch 32 --batch 256 --steps 300 --check-against-cpu 20 --out train_speed_gpu.json
 """
 
 from __future__ import annotations
@@ -83,6 +86,15 @@ def rate(run: Path, batch: int) -> tuple[float, float]:
     return steps, steps * batch
 
 
+def loss_gap(a: Path, b: Path, steps: int) -> float:
+    """The largest relative difference between two runs' losses over their first steps."""
+    def losses(run: Path) -> list[float]:
+        with open(run / "train.csv") as f:
+            return [float(r["loss"]) for r in csv.DictReader(f)][:steps]
+    la, lb = losses(a), losses(b)
+    return max(abs(x - y) / max(abs(y), 1e-12) for x, y in zip(la, lb))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--device", action="append", help="cpu, cuda, ... (repeatable; default auto)")
@@ -93,6 +105,8 @@ def main() -> None:
     ap.add_argument("--num-slots", type=int, default=7)
     ap.add_argument("--slot-dim", type=int, default=64)
     ap.add_argument("--threads", type=int, help="torch threads on the CPU")
+    ap.add_argument("--check-against-cpu", type=int, default=0, metavar="N",
+                    help="on a GPU: compare the first N steps' losses with a CPU run")
     ap.add_argument("--out", default="bench/results/train_speed.json")
     args = ap.parse_args()
     if args.steps < 2 * WARMUP:
@@ -120,13 +134,22 @@ def main() -> None:
                                   ckpt_every=10 ** 9, log_every=1, progress=False,
                                   device=dev, text_features=feats)
                     steps, windows = rate(run, batch)
+                    check = {}
+                    if args.check_against_cpu and dev.type != "cpu":
+                        ref = tmp / f"{run.name}-on-cpu"
+                        n = args.check_against_cpu
+                        train_slotdit(lat_path, ref, cfg, tcfg=tcfg.with_(steps=n),
+                                      val_every=10 ** 9, ckpt_every=10 ** 9, log_every=1,
+                                      progress=False, device="cpu", text_features=feats)
+                        check = {"loss_gap_vs_cpu": float(f"{loss_gap(run, ref, n):.2g}"),
+                                 "compared_steps": n}
                     rows.append({"model": f"SlotDiT {name} (hidden {cfg.hidden}, depth "
                                           f"{cfg.depth})", "device": str(dev), "batch": batch,
                                  "steps_per_s": round(steps, 2),
                                  "samples_per_s": round(windows, 1),
                                  **({"peak_gpu_mib": round(torch.cuda.max_memory_allocated(dev)
                                                            / 2 ** 20)}
-                                    if dev.type == "cuda" else {})})
+                                    if dev.type == "cuda" else {}), **check})
                     print(rows[-1], flush=True)
             run = tmp / f"idm-{dev.type}"
             train_idm(lat_path, run, steps=args.steps, batch_size=64, val_every=10 ** 9,
