@@ -19,23 +19,23 @@ CHOICES = "auto, cpu, cuda, cuda:N"
 _NAME = re.compile(r"^(auto|cpu|cuda(:\d+)?)$")
 
 
-def resolve(name: str | torch.device = "auto") -> torch.device:
-    """The device ``name`` stands for on this machine; a clear error for a name that is not
-    one of ``CHOICES`` or a GPU this torch does not see."""
+def resolve(name: str | torch.device = "auto", what: str = "--device") -> torch.device:
+    """The device ``name`` stands for on this machine; a clear error (naming the option as
+    ``what``) for a name that is not one of ``CHOICES`` or a GPU this torch does not see."""
     if isinstance(name, torch.device):
         name = str(name)
     if not _NAME.match(str(name)):
-        raise ValueError(f"--device must be one of {CHOICES}, got {name!r}")
+        raise ValueError(f"{what} must be one of {CHOICES}, got {name!r}")
     if name == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
     device = torch.device(name)
     if device.type == "cuda":
         if not torch.cuda.is_available():
-            raise ValueError(f"--device {name}: this torch ({torch.__version__}) sees no CUDA "
+            raise ValueError(f"{what} {name}: this torch ({torch.__version__}) sees no CUDA "
                              f"GPU; valid here: cpu, auto")
         count = torch.cuda.device_count()
         if device.index is not None and device.index >= count:
-            raise ValueError(f"--device {name}: torch sees {count} CUDA GPU(s), "
+            raise ValueError(f"{what} {name}: torch sees {count} CUDA GPU(s), "
                              f"cuda:0 to cuda:{count - 1}")
         torch.set_float32_matmul_precision("high")
     return device

@@ -8,7 +8,8 @@
   observations instead of SlotDiT.
 
 Each is ``factory(env, seed, **options)``; options (from ``sandbox eval --agent-option``)
-override ``ControlConfig`` fields, e.g. ``sampling_steps=10`` or ``execute=4``. Each factory
+override ``ControlConfig`` fields, e.g. ``sampling_steps=10``, ``execute=4`` or ``device=cuda``
+(SlotDiT samples on that GPU; the slot model, readout and IDM stay on the CPU). Each factory
 also has ``observation_size(task_name)``: the camera size its slot model was trained on, or
 None when it needs no image, which the evaluator uses unless ``--image-size`` is given, and
 ``observation_framing(task_name)``: how those frames were framed (unless ``--framing``).
@@ -41,7 +42,7 @@ def control_config(family: str, options: dict[str, Any]) -> ControlConfig:
     unknown = sorted(set(options) - set(valid))
     if unknown:
         raise ValueError(f"unknown agent options {unknown}; valid: {', '.join(valid)}")
-    cast = {k: (str(v) if k in ("mode", "guidance", "encode", "schedule") else
+    cast = {k: (str(v) if k in ("mode", "guidance", "encode", "schedule", "device") else
                 None if str(v).lower() == "none" else
                 float(v) if k == "guidance_scale" else int(v)) for k, v in options.items()}
     return replace(DEFAULTS[family], **cast)
@@ -64,10 +65,11 @@ def _idm(folder: Path):
 
 @lru_cache(maxsize=8)
 def _predictor(folder: Path, sampling_steps: int | None, guidance: str | None,
-               schedule: str | None):
+               schedule: str | None, device: str = "cpu"):
+    from agents.device import resolve
     from agents.slotdit.train import load_predictor
 
-    return load_predictor(folder, sampling_steps, guidance, schedule)
+    return load_predictor(folder, sampling_steps, guidance, schedule).to(resolve(device))
 
 
 @lru_cache(maxsize=8)
@@ -158,7 +160,7 @@ def _build(name: str, env, seed: int, options: dict[str, Any], ground_truth: boo
         size = getattr(observer, "image_size", None)
         return GTSlotsAgent(env, observer, idm, oracle, seed, cfg, image_size=size)
     predictor = _predictor(folders["predictor"], cfg.sampling_steps, cfg.guidance,
-                           cfg.schedule)
+                           cfg.schedule, cfg.device)
     _check_same_latents(predictor.spec, idm_spec, name)
     return SlotDiTAgent(observer, predictor, idm, env.action_space, seed, cfg)
 

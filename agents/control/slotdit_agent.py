@@ -57,6 +57,7 @@ class ControlConfig:
     smooth: int = 1                   # odd W: the plan's actions averaged over W steps
     encode: str | None = None         # image slots: recurrent, fresh or window; None: the agent's
     encode_window: int = 4            # frames of a "window" encoding's clip
+    device: str = "cpu"               # where SlotDiT samples (agents.device); the rest: CPU
 
     def __post_init__(self) -> None:
         if self.mode not in ("closed", "open"):
@@ -77,6 +78,9 @@ class ControlConfig:
             check_encoding(self.encode)
         if self.smooth < 1 or self.smooth % 2 == 0:
             raise ValueError(f"smooth must be an odd number of steps (1: off), got {self.smooth}")
+        from agents.device import resolve
+
+        resolve(self.device, "the agent option device")
 
 
 def agent_settings(cfg: ControlConfig, observer, predictor=None) -> dict[str, Any]:

@@ -267,6 +267,18 @@ def test_bad_agent_options_are_named(checkpoints, monkeypatch):
     assert agent.predictor.diffusion.cfg.schedule == "full"          # the checkpoint's
     with pytest.raises(ValueError, match="schedule must be one of full, pyramid"):
         make_agent("slotdit-state", spec, env, 0, {"schedule": "causal"})
+    assert agent.predictor.device.type == "cpu" and agent.settings["device"] == "cpu"
+    with pytest.raises(ValueError, match="the agent option device must be one of auto, cpu, cuda"):
+        make_agent("slotdit-state", spec, env, 0, {"device": "gpu"})
+    if not torch.cuda.is_available():
+        with pytest.raises(ValueError, match="device cuda: this torch .* sees no CUDA GPU"):
+            make_agent("slotdit-state", spec, env, 0, {"device": "cuda"})
+    else:                     # SlotDiT samples on the GPU; the plans come back to the CPU
+        on_gpu = make_agent("slotdit-state", spec, env, 0, {"device": "cuda",
+                                                            "sampling_steps": "2"})
+        obs, info = env.reset(seed=task_episode_seed(0, TASK, 0))
+        on_gpu.reset(obs, info)
+        assert on_gpu.predictor.device.type == "cuda" and on_gpu.act(obs).shape == (2,)
     env.close()
 
 
