@@ -59,21 +59,17 @@ def synthetic_latents(episodes: int, length: int, slots: int, dim: int, seed: in
 def text_features(lat: Latents, path: Path) -> tuple[Path, str]:
     """MiniLM's features of the instructions where it is installed, else random ones of its
     shape (timing is the same)."""
-    from agents.slotdit.text import TextFeatures, normalise, save_text_features
+    from agents.slotdit.text import normalise, save_text_features, write_text_features
 
     try:
         from agents.slotdit.text import MiniLMText
 
         return save_text_features(MiniLMText(), lat.instructions, path), "MiniLM"
     except ImportError:
-        from safetensors.torch import save_file
-
         unique = sorted({normalise(t) for t in lat.instructions})
-        save_file({"tokens": torch.randn(len(unique), 20, 384) / 384 ** 0.5,
-                   "mask": torch.ones(len(unique), 20, dtype=torch.uint8)}, str(path),
-                  metadata={"encoder": json.dumps({"kind": "minilm", "max_tokens": 20}),
-                            "instructions": json.dumps(unique)})
-        TextFeatures(path)                       # the file reads back
+        write_text_features(path, torch.randn(len(unique), 20, 384) / 384 ** 0.5,
+                            torch.ones(len(unique), 20, dtype=torch.bool), unique,
+                            {"kind": "minilm", "max_tokens": 20})
         return path, "random (MiniLM not installed)"
 
 

@@ -297,14 +297,31 @@ class TextFeatures(TextEncoder):
         return dict(self._config)
 
 
-def save_text_features(encoder: TextEncoder, instructions: Iterable[str], path: str | Path
-                       ) -> Path:
-    """Write a frozen ``encoder``'s token states of the unique normalised ``instructions``
-    to ``path`` (safetensors; the encoder's config and the instructions in its metadata)."""
+def write_text_features(path: str | Path, tokens: torch.Tensor, mask: torch.Tensor,
+                        instructions: list[str], encoder_config: dict[str, Any]) -> Path:
+    """The text features file ``TextFeatures`` reads: ``tokens`` (N, L, dim) and ``mask``
+    (N, L) of the normalised ``instructions`` (N), with the encoder's config (safetensors,
+    written under a temporary name and renamed)."""
     from safetensors.torch import save_file
 
     from sandbox.atomic import atomic_path
 
+    if not len(instructions) == len(tokens) == len(mask):
+        raise ValueError(f"{len(instructions)} instructions, {len(tokens)} token rows and "
+                         f"{len(mask)} mask rows; they must be one a row")
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    meta = {"encoder": json.dumps(encoder_config), "instructions": json.dumps(instructions)}
+    with atomic_path(path) as tmp:
+        save_file({"tokens": tokens.float().contiguous(),
+                   "mask": mask.to(torch.uint8).contiguous()}, str(tmp), metadata=meta)
+    return path
+
+
+def save_text_features(encoder: TextEncoder, instructions: Iterable[str], path: str | Path
+                       ) -> Path:
+    """Write a frozen ``encoder``'s token states of the unique normalised ``instructions``
+    to ``path`` (``write_text_features``)."""
     if encoder.trainable:
         raise ValueError(f"text features are a frozen encoder's; {encoder.kind!r} is trained "
                          f"with the DiT")
@@ -317,14 +334,8 @@ def save_text_features(encoder: TextEncoder, instructions: Iterable[str], path: 
             tok, mask = encoder(unique[i:i + 256])
             tokens.append(tok.float().cpu())
             masks.append(mask.cpu())
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    meta = {"encoder": json.dumps(encoder.config()), "instructions": json.dumps(unique)}
-    with atomic_path(path) as tmp:
-        save_file({"tokens": torch.cat(tokens).contiguous(),
-                   "mask": torch.cat(masks).to(torch.uint8).contiguous()}, str(tmp),
-                  metadata=meta)
-    return path
+    return write_text_features(path, torch.cat(tokens), torch.cat(masks), unique,
+                               encoder.config())
 
 
 def make_text_encoder(kind: str, **kwargs: Any) -> TextEncoder:
