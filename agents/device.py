@@ -27,7 +27,7 @@ def resolve(name: str | torch.device = "auto", what: str = "--device") -> torch.
     if not _NAME.match(str(name)):
         raise ValueError(f"{what} must be one of {CHOICES}, got {name!r}")
     if name == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+        name = "cuda" if torch.cuda.is_available() else "cpu"
     device = torch.device(name)
     if device.type == "cuda":
         if not torch.cuda.is_available():
