@@ -117,6 +117,11 @@ def main() -> None:
         lat = synthetic_latents(args.episodes, 16, args.num_slots, args.slot_dim)
         lat_path = lat.save(tmp / "latents.safetensors")
         feats, text_kind = text_features(lat, tmp / "text.safetensors")
+
+        def train_dit(run: Path, cfg, tcfg: TrainConfig, dev) -> None:
+            train_slotdit(lat_path, run, cfg, tcfg=tcfg, val_every=10 ** 9, ckpt_every=10 ** 9,
+                          log_every=1, progress=False, device=dev, text_features=feats)
+
         for dev in devices:
             for name in args.dit_preset or ["cpu"]:
                 cfg = dit_preset(name)
@@ -126,17 +131,13 @@ def main() -> None:
                         torch.cuda.reset_peak_memory_stats(dev)
                     tcfg = TrainConfig(steps=args.steps, batch_size=batch, val_episodes=2,
                                        val_sampling_steps=2)
-                    train_slotdit(lat_path, run, cfg, tcfg=tcfg, val_every=10 ** 9,
-                                  ckpt_every=10 ** 9, log_every=1, progress=False,
-                                  device=dev, text_features=feats)
+                    train_dit(run, cfg, tcfg, dev)
                     steps, windows = rate(run, batch)
                     check = {}
                     if args.check_against_cpu and dev.type != "cpu":
                         ref = tmp / f"{run.name}-on-cpu"
                         n = args.check_against_cpu
-                        train_slotdit(lat_path, ref, cfg, tcfg=tcfg.with_(steps=n),
-                                      val_every=10 ** 9, ckpt_every=10 ** 9, log_every=1,
-                                      progress=False, device="cpu", text_features=feats)
+                        train_dit(ref, cfg, tcfg.with_(steps=n), "cpu")
                         check = {"loss_gap_vs_cpu": float(f"{loss_gap(run, ref, n):.2g}"),
                                  "compared_steps": n}
                     rows.append({"model": f"SlotDiT {name} (hidden {cfg.hidden}, depth "
