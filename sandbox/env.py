@@ -150,8 +150,12 @@ class TabletopEnv(gym.Env):
         return obs
 
     def _info(self, success: bool) -> dict[str, Any]:
-        return {"success": success, "is_success": success, "steps": self.elapsed_steps,
+        info = {"success": success, "is_success": success, "steps": self.elapsed_steps,
                 **self.task.info()}
+        distance = self.task.goal_distance(self.model, self.data)
+        if distance is not None:
+            info["goal_distance"] = distance
+        return info
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)

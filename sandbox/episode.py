@@ -49,7 +49,9 @@ class EpisodeSpec:
 @dataclass
 class EpisodeResult:
     """How one episode went. ``frames`` holds the ``env.render()`` frames when recorded:
-    one after reset and one after each step (``steps + 1`` in all)."""
+    one after reset and one after each step (``steps + 1`` in all). ``goal_distance`` is
+    ``info["goal_distance"]`` (m) at the end and ``closest_goal_distance`` its smallest value
+    from reset on; both None for tasks whose info has none."""
 
     spec: EpisodeSpec
     instruction: str
@@ -59,6 +61,8 @@ class EpisodeResult:
     max_reward: float
     wall_s: float
     frames: list[np.ndarray] | None = None
+    goal_distance: float | None = None
+    closest_goal_distance: float | None = None
 
     @property
     def seed(self) -> int:
@@ -76,6 +80,8 @@ class EpisodeResult:
             "steps": self.steps,
             "sum_reward": self.sum_reward,
             "max_reward": self.max_reward,
+            "goal_distance": self.goal_distance,
+            "closest_goal_distance": self.closest_goal_distance,
         }
 
 
@@ -111,6 +117,7 @@ def run_episode(spec: EpisodeSpec, env: "gym.Env", agent: "Agent",
         frames = _frames(env)
     agent.reset(obs, info)
     steps, sum_reward, max_reward = 0, 0.0, 0.0
+    closest = info.get("goal_distance")
     terminated = truncated = False
     while not (terminated or truncated) and steps < spec.max_steps:
         action = agent.act(obs)
@@ -118,8 +125,11 @@ def run_episode(spec: EpisodeSpec, env: "gym.Env", agent: "Agent",
         steps += 1
         sum_reward += float(reward)
         max_reward = float(reward) if steps == 1 else max(max_reward, float(reward))
+        if closest is not None:
+            closest = min(closest, info["goal_distance"])
         if frames is not None:
             frames.extend(_frames(env))
+    final = info.get("goal_distance")
     return EpisodeResult(
         spec=spec,
         instruction=instruction,
@@ -129,6 +139,8 @@ def run_episode(spec: EpisodeSpec, env: "gym.Env", agent: "Agent",
         max_reward=max_reward,
         wall_s=time.perf_counter() - start,
         frames=frames,
+        goal_distance=None if final is None else float(final),
+        closest_goal_distance=None if closest is None else float(closest),
     )
 
 

@@ -397,7 +397,20 @@ def aggregate(entries: list[dict[str, Any]], walls: list[float]) -> dict[str, An
         "avg_sum_reward": mean([e["sum_reward"] for e in entries]),
         "avg_max_reward": mean([e["max_reward"] for e in entries]),
         "eval_ep_s": mean(walls),
+        "failures_goal_distance": failures_goal_distance(entries),
     }
+
+
+def failures_goal_distance(entries: list[dict[str, Any]]) -> dict[str, Any] | None:
+    """How near the failed episodes came: the median of their ``goal_distance`` at the end
+    and at their closest (m), or None where no failure recorded one (all succeeded, or a
+    task without a goal distance)."""
+    failed = [e for e in entries if not e["success"] and e.get("goal_distance") is not None]
+    if not failed:
+        return None
+    return {"episodes": len(failed),
+            "median_final_m": float(np.median([e["goal_distance"] for e in failed])),
+            "median_closest_m": float(np.median([e["closest_goal_distance"] for e in failed]))}
 
 
 def _version(package: str) -> str | None:
@@ -523,6 +536,14 @@ def results_markdown(results: dict[str, Any]) -> str:
     if elsewhere:
         lines += ["", "\\* zero-shot: the agent's checkpoints were trained on "
                   f"{', '.join(sorted(set(elsewhere.values())))}, not on the tasks marked so"]
+    near = [(name, agg["failures_goal_distance"]) for name, agg in results["per_task"].items()
+            if agg.get("failures_goal_distance")]
+    if near:
+        lines += ["", "Failed episodes' distance from the goal (`goal_distance`: the pushed block "
+                  "or the effector from its target), median at the end / at their closest: "
+                  + ", ".join(f"{name} {100 * d['median_final_m']:.1f} / "
+                              f"{100 * d['median_closest_m']:.1f} cm ({d['episodes']} failed)"
+                              for name, d in near)]
     seconds = results["aggregated"].get("agent_seconds")
     if seconds:
         total = sum(seconds.values()) or 1.0

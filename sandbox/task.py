@@ -76,6 +76,11 @@ class Task(ABC):
         """JSON-serialisable facts about the current episode (targets, chosen blocks)."""
         return {}
 
+    def goal_distance(self, model: mujoco.MjModel, data: mujoco.MjData) -> float | None:
+        """How far (m) the episode is from its goal now, in the quantity the success threshold
+        applies to, or None for tasks that define none (the default)."""
+        return None
+
     def step_reward(self, model: mujoco.MjModel, data: mujoco.MjData) -> float:
         """This step's reward; sparse success by default (tasks with partial credit override)."""
         return float(self.success(model, data))

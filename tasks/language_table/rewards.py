@@ -139,6 +139,15 @@ class Reward(ABC):
     def _task_info(self) -> dict:
         """The family's own JSON-serialisable fields (blocks, direction, target)."""
 
+    def goal_distance(self, state: BoardState) -> float:
+        """How far (m) the oracle's current goal is from done: the pushed block from its
+        target, or for pointing the effector target from the block. Success is this distance
+        under the family's threshold, except for block2block_relative_location (any of a
+        line of points near the target) and its dragged-block rule."""
+        goal = self.goal(state)
+        here = state.xy(goal.block) if goal.kind == "push" else state.effector_target_xy
+        return _dist(here, goal.target_xy)
+
     def info(self) -> dict:
         """JSON-serialisable description of the current task."""
         return {"family": self.family, "instruction": self.instruction, **self._task_info()}

@@ -121,6 +121,9 @@ class LanguageTableTask(Task):
     def success(self, model: mujoco.MjModel, data: mujoco.MjData) -> bool:
         return bool(self.reward.success(self.board_state(data)))
 
+    def goal_distance(self, model: mujoco.MjModel, data: mujoco.MjData) -> float:
+        return self.reward.goal_distance(self.board_state(data))
+
     def observation(self, model: mujoco.MjModel, data: mujoco.MjData) -> dict[str, Any]:
         return {
             "effector_translation": self.controller.effector_xyz(data)[:2].astype(np.float32),

@@ -15,8 +15,8 @@ import pytest
 import sandbox  # noqa: F401  (GL backend before mujoco)
 from sandbox.episode import EpisodeSpec, instruction_text, run_episode
 from sandbox.evaluate import (
-    EpisodeRunner, EvalConfig, EvalConfigError, check_config, episode_seed, parse_tasks,
-    plan_episodes,
+    EpisodeRunner, EvalConfig, EvalConfigError, check_config, episode_seed,
+    failures_goal_distance, parse_tasks, plan_episodes,
 )
 from sandbox.registry import UnknownNameError, get_task, make_agent
 from sandbox.video import write_video
@@ -123,8 +123,31 @@ def test_run_episode_records_one_frame_per_step_plus_reset():
         assert result.instruction and result.seed == 3 and result.wall_s > 0
         again = run_episode(spec, env, make_agent("random", task, env, spec.agent_seed), False)
         assert again.frames is None and again.record() == result.record()
+        # the goal distance at the end is the env's own, and the closest is over every step
+        agent = make_agent("random", task, env, spec.agent_seed)
+        obs, info = env.reset(seed=3)
+        agent.reset(obs, info)
+        distances = [info["goal_distance"]]
+        for _ in range(4):
+            obs, _, _, _, info = env.step(agent.act(obs))
+            distances.append(info["goal_distance"])
+        assert result.goal_distance == pytest.approx(distances[-1])
+        assert result.closest_goal_distance == pytest.approx(min(distances))
     finally:
         env.close()
+
+
+def test_failures_goal_distance_takes_medians_of_failed_episodes_only():
+    def entry(success, final, closest):
+        return {"success": success, "goal_distance": final, "closest_goal_distance": closest}
+
+    entries = [entry(False, 0.30, 0.10), entry(False, 0.10, 0.02), entry(False, 0.20, 0.06),
+               entry(True, 0.01, 0.01)]
+    assert failures_goal_distance(entries) == {
+        "episodes": 3, "median_final_m": pytest.approx(0.20), "median_closest_m": pytest.approx(0.06)}
+    assert failures_goal_distance(entries[3:]) is None              # nothing failed
+    assert failures_goal_distance([entry(False, None, None)]) is None   # a task without one
+    assert failures_goal_distance([{"success": False}]) is None      # results written before
 
 
 def test_write_video_pads_odd_sizes_and_is_atomic(tmp_path):
@@ -181,6 +204,12 @@ def test_cli_eval_writes_results_videos_table_and_plot(one_worker_run):
     assert agg["mean_steps"] == pytest.approx(np.mean([e["steps"] for e in episodes]))
     table = (out / "results.md").read_text()
     assert f"| {TASK} | 2 | {agg['successes']} |" in table and "Wilson" in table
+    failed = [e for e in episodes if not e["success"]]
+    assert agg["failures_goal_distance"] == failures_goal_distance(episodes)
+    if failed:
+        near = agg["failures_goal_distance"]
+        assert near["episodes"] == len(failed)
+        assert f"{TASK} {100 * near['median_final_m']:.1f} / " in table
     assert f"- observations: {TASK} 180x320" in table
     png = (out / "success.png").read_bytes()
     assert png.startswith(b"\x89PNG") and len(png) > 1000
@@ -252,6 +281,8 @@ def test_cli_oracle_succeeds_and_workers_agree(tmp_path):
         if e["success"]:
             assert e["video"].endswith("_success.mp4") and e["steps"] < 80
             assert len(decode(tmp_path / "one" / e["video"])) == e["steps"] + 1
+            assert e["goal_distance"] < 0.05          # block2block's threshold
+        assert e["closest_goal_distance"] <= e["goal_distance"]
     strip = (lambda entries: [{k: v for k, v in e.items() if k != "video"} for e in entries])
     assert strip(one["per_episode"]) == strip(two["per_episode"])
 

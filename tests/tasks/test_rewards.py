@@ -116,6 +116,28 @@ def test_block2block_is_symmetric_and_target_moves():
     assert reward.info()["target_xy"] == [0.45, 0.05]
 
 
+@pytest.mark.parametrize("gap", [0.0499, 0.0501, 0.2])
+def test_goal_distance_is_what_the_threshold_applies_to(gap):
+    start = board(red_moon=(0.3, -0.1), blue_cube=(0.3, 0.1))
+    reward = _b2b(start)
+    a, b = reward.start_block, reward.target_block
+    state = moved(start, **{a: (0.35, 0.0), b: (0.35, gap)})
+    assert reward.goal_distance(state) == pytest.approx(gap)
+    assert reward.success(state) is (reward.goal_distance(state) < R.TARGET_BLOCK_DISTANCE)
+    # block2relativelocation: the block from the target fixed at reset
+    b2r = R.Block2RelativeLocation()
+    assert b2r.reset(start, np.random.default_rng(0))
+    there = moved(start, **{b2r.block: b2r.target_xy + [0.0, gap]})
+    assert b2r.goal_distance(there) == pytest.approx(gap)
+    # point2block: the effector *target* from the block, not the observed effector
+    reward = R.Point2Block()
+    start = board(effector_target=(0.45, 0.2), red_moon=(0.3, 0.0))
+    assert reward.reset(start, np.random.default_rng(0))
+    state = BoardState(block_xy=start.block_xy, effector_xy=np.array([0.5, 0.2]),
+                       effector_target_xy=np.array([0.3, gap]))
+    assert reward.goal_distance(state) == pytest.approx(gap)
+
+
 @pytest.mark.parametrize("gap, ok", [(0.0599, False), (0.0601, True)])
 def test_block2block_reset_needs_060_apart(gap, ok):
     state = board(red_moon=(0.35, 0.0), blue_cube=(0.35, gap))
