@@ -539,8 +539,8 @@ def results_markdown(results: dict[str, Any]) -> str:
     near = [(name, agg["failures_goal_distance"]) for name, agg in results["per_task"].items()
             if agg.get("failures_goal_distance")]
     if near:
-        lines += ["", "Failed episodes' distance from the goal (`goal_distance`: the pushed block "
-                  "or the effector from its target), median at the end / at their closest: "
+        lines += ["", "Failed episodes' distance from the goal (`goal_distance`, what the success "
+                  "threshold applies to), median at the end / at their closest: "
                   + ", ".join(f"{name} {100 * d['median_final_m']:.1f} / "
                               f"{100 * d['median_closest_m']:.1f} cm ({d['episodes']} failed)"
                               for name, d in near)]

@@ -13,7 +13,7 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
-__all__ = ["POS_EPS", "SUCCESS_TOL", "blocks_in_bowls", "progress", "success"]
+__all__ = ["POS_EPS", "SUCCESS_TOL", "blocks_in_bowls", "goal_distance", "progress", "success"]
 
 POS_EPS = 0.05  # m, the task's pos_eps (the base class default is 0.01)
 SUCCESS_TOL = 0.01  # goal met when |1 - reward| < SUCCESS_TOL
@@ -36,6 +36,15 @@ def blocks_in_bowls(block_xy: Mapping[str, XY], bowl_xy: Mapping[str, XY]) -> di
     bowls = [_xy(p) for p in bowl_xy.values()]
     return {name: any(float(np.linalg.norm(_xy(p) - b)) < POS_EPS for b in bowls)
             for name, p in block_xy.items()}
+
+
+def goal_distance(block_xy: Mapping[str, XY], bowl_xy: Mapping[str, XY]) -> float:
+    """The farthest target block's xy distance (m) from its nearest target bowl: success is
+    this under ``POS_EPS``."""
+    if not block_xy or not bowl_xy:
+        raise ValueError("goal_distance needs at least one target block and one target bowl")
+    bowls = [_xy(p) for p in bowl_xy.values()]
+    return max(min(float(np.linalg.norm(_xy(p) - b)) for b in bowls) for p in block_xy.values())
 
 
 def progress(block_xy: Mapping[str, XY], bowl_xy: Mapping[str, XY]) -> float:

@@ -31,7 +31,7 @@ from tasks.cliport import colors
 from tasks.cliport.episode import EpisodeLayout, sample_episode
 from tasks.cliport.instructions import DONE
 from tasks.cliport.objects import BLOCK_SIZE_M, add_block, add_bowl
-from tasks.cliport.rewards import blocks_in_bowls
+from tasks.cliport.rewards import blocks_in_bowls, goal_distance
 
 MAX_BOWLS = MAX_BLOCKS = 3
 N_DISTRACTORS = 6
@@ -167,6 +167,13 @@ class PutBlockInBowlTask(Task):
         blocks = {n: self.xy(data, n) for n, _, _ in self.layout.target_blocks}
         bowls = {n: self.xy(data, n) for n, _, _ in self.layout.target_bowls}
         return blocks_in_bowls(blocks, bowls)
+
+    def goal_distance(self, model: mujoco.MjModel, data: mujoco.MjData) -> float | None:
+        if self.layout is None:
+            return None
+        return goal_distance(
+            {n: self.xy(data, n) for n, _, _ in self.layout.target_blocks},
+            {n: self.xy(data, n) for n, _, _ in self.layout.target_bowls})
 
     def progress(self, data: mujoco.MjData) -> float:
         inside = self._in_bowls(data)

@@ -7,6 +7,7 @@ import pytest
 import tasks  # noqa: F401  (registers the Gymnasium ids)
 from tasks.cliport.env import make_env
 from tasks.cliport.oracle import PutBlockInBowlOracle
+from tasks.cliport.rewards import POS_EPS
 
 
 @pytest.fixture(scope="module")
@@ -38,6 +39,7 @@ def test_oracle_solves_episodes_and_says_done(env):
     oracle = PutBlockInBowlOracle(env)
     for seed in (10001, 10005, 10009):
         obs, info = env.reset(seed=seed)
+        assert info["goal_distance"] >= POS_EPS           # no block starts in its bowl
         total, steps = 0.0, 0
         terminated = truncated = False
         while not (terminated or truncated):
@@ -45,6 +47,7 @@ def test_oracle_solves_episodes_and_says_done(env):
             total += reward
             steps += 1
         assert info["success"] and terminated and steps == info["n_blocks"]
+        assert info["goal_distance"] < POS_EPS
         assert abs(total - 1.0) < 1e-9  # partial credit adds up to 1
         assert obs["instruction"] == "done placing blocks in bowls."
         assert not env.data.eq_active.any()  # nothing stays welded

@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import pytest
 
-from tasks.cliport.rewards import POS_EPS, blocks_in_bowls, progress, success
+import numpy as np
+
+from tasks.cliport.rewards import POS_EPS, blocks_in_bowls, goal_distance, progress, success
 
 BOWL = (0.5, 0.0)
 
@@ -54,3 +56,19 @@ def test_progress_and_success():
     assert not success({"a": (0.5 + 0.0501, 0.0)}, bowls)
     with pytest.raises(ValueError):
         progress({}, bowls)
+
+
+def test_goal_distance_is_the_farthest_block_from_its_nearest_bowl():
+    bowls = {"t0": (0.4, -0.2), "t1": (0.6, 0.2)}
+    blocks = {"a": (0.41, -0.2), "b": (0.6, 0.23, 0.1)}          # z ignored
+    assert goal_distance(blocks, bowls) == pytest.approx(0.03)
+    rng = np.random.default_rng(0)
+    outcomes = set()
+    for _ in range(200):                       # success is exactly the distance under POS_EPS
+        blocks = {f"b{i}": rng.uniform([0.35, -0.25], [0.65, 0.25]) for i in range(3)}
+        bowls = {f"t{i}": blocks[f"b{i}"] + rng.normal(0, 0.025, 2) for i in range(3)}
+        outcomes.add(success(blocks, bowls))
+        assert success(blocks, bowls) is (goal_distance(blocks, bowls) < POS_EPS)
+    assert outcomes == {True, False}
+    with pytest.raises(ValueError, match="target bowl"):
+        goal_distance(blocks, {})
