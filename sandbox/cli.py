@@ -59,7 +59,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="sandbox", description="MuJoCo tabletop sandbox: list tasks and agents, evaluate."
     )
     sub = parser.add_subparsers(dest="command", required=True,
-                                metavar="{list,eval,generate,dataset}")
+                                metavar="{list,eval,generate,dataset,plot-distances}")
     sub.add_parser("list", help="print the registered tasks and agents")
 
     ev = sub.add_parser(
@@ -144,6 +144,17 @@ def build_parser() -> argparse.ArgumentParser:
     show.add_argument("--episode", type=_non_negative_int, default=0)
     show.add_argument("--out", type=Path, default=None,
                       help="output folder (default: PATH/inspect)")
+
+    pd = sub.add_parser(
+        "plot-distances", help="how near several eval runs' episodes came to their goals",
+        description="The share of episodes whose goal distance came under x, at their closest "
+        "and at their end, one curve per `sandbox eval` folder.")
+    pd.add_argument("runs", nargs="+", metavar="LABEL=FOLDER", help="an eval run's --out")
+    pd.add_argument("--out", type=Path, required=True, help="the PNG to write")
+    pd.add_argument("--task", default=None, help="the task, when a run has several")
+    pd.add_argument("--threshold", type=float, default=None, metavar="M",
+                    help="draw the task's success threshold (m), e.g. 0.05 for block2block")
+    pd.add_argument("--title", default="")
     return parser
 
 
@@ -193,6 +204,18 @@ def _dataset(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
                 print(path)
     except (FileNotFoundError, ValueError, IndexError) as e:
         parser.exit(2, f"sandbox dataset: error: {e}\n")
+    return 0
+
+
+def _plot_distances(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
+    from sandbox.distance_plot import plot_goal_distances
+
+    runs = dict(_key_values(args.runs, parser, "plot-distances", "LABEL=FOLDER"))
+    try:
+        print(plot_goal_distances(runs, args.out, task=args.task, threshold=args.threshold,
+                                  title=args.title))
+    except (FileNotFoundError, ValueError) as e:
+        parser.exit(2, f"sandbox plot-distances: error: {e}\n")
     return 0
 
 
@@ -274,6 +297,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return _generate(args, parser)
     if args.command == "dataset":
         return _dataset(args, parser)
+    if args.command == "plot-distances":
+        return _plot_distances(args, parser)
     return _eval(args, argv, parser)
 
 

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 import sandbox  # noqa: F401  (GL backend before mujoco)
+from sandbox.distance_plot import read_distances
 from sandbox.episode import EpisodeSpec, instruction_text, run_episode
 from sandbox.evaluate import (
     EpisodeRunner, EvalConfig, EvalConfigError, check_config, episode_seed,
@@ -214,6 +215,25 @@ def test_cli_eval_writes_results_videos_table_and_plot(one_worker_run):
     png = (out / "success.png").read_bytes()
     assert png.startswith(b"\x89PNG") and len(png) > 1000
     assert not [p for p in out.iterdir() if p.name.startswith(".")]  # no temp files left
+
+
+def test_plot_distances_reads_the_runs_goal_distances(one_worker_run, tmp_path):
+    episodes = json.loads((one_worker_run / "results.json").read_text())["per_episode"]
+    closest, final, succeeded = read_distances(one_worker_run)
+    assert closest.tolist() == [e["closest_goal_distance"] for e in episodes]
+    assert final.tolist() == [e["goal_distance"] for e in episodes]
+    assert succeeded == sum(e["success"] for e in episodes) and (closest <= final).all()
+    sandbox_cli("plot-distances", f"random={one_worker_run}", f"again={one_worker_run}",
+                "--threshold", "0.05", "--out", "d/p.png", cwd=tmp_path)
+    png = (tmp_path / "d" / "p.png").read_bytes()
+    assert png.startswith(b"\x89PNG") and len(png) > 1000
+    for runs, message in ([f"x={tmp_path}"], "no results.json"), (["nolabel"], "LABEL=FOLDER"):
+        proc = sandbox_cli("plot-distances", *runs, "--out", "e.png", cwd=tmp_path, check=False)
+        assert proc.returncode == 2 and message in proc.stderr and "Traceback" not in proc.stderr
+    proc = sandbox_cli("plot-distances", f"r={one_worker_run}", "--task", "lt-block8-b2b",
+                       "--out", "e.png", cwd=tmp_path, check=False)
+    assert proc.returncode == 2 and f"its tasks: {TASK}" in proc.stderr
+    assert not (tmp_path / "e.png").exists()
 
 
 def test_cli_two_workers_match_one(one_worker_run, tmp_path):
