@@ -50,8 +50,9 @@ class EpisodeSpec:
 class EpisodeResult:
     """How one episode went. ``frames`` holds the ``env.render()`` frames when recorded:
     one after reset and one after each step (``steps + 1`` in all). ``goal_distance`` is
-    ``info["goal_distance"]`` (m) at the end and ``closest_goal_distance`` its smallest value
-    from reset on; both None for tasks whose info has none."""
+    ``info["goal_distance"]`` (m) at the end, ``start_goal_distance`` after reset and
+    ``closest_goal_distance`` its smallest value from reset on; all None for tasks whose info
+    has none."""
 
     spec: EpisodeSpec
     instruction: str
@@ -62,6 +63,7 @@ class EpisodeResult:
     wall_s: float
     frames: list[np.ndarray] | None = None
     goal_distance: float | None = None
+    start_goal_distance: float | None = None
     closest_goal_distance: float | None = None
 
     @property
@@ -81,6 +83,7 @@ class EpisodeResult:
             "sum_reward": self.sum_reward,
             "max_reward": self.max_reward,
             "goal_distance": self.goal_distance,
+            "start_goal_distance": self.start_goal_distance,
             "closest_goal_distance": self.closest_goal_distance,
         }
 
@@ -117,7 +120,7 @@ def run_episode(spec: EpisodeSpec, env: "gym.Env", agent: "Agent",
         frames = _frames(env)
     agent.reset(obs, info)
     steps, sum_reward, max_reward = 0, 0.0, 0.0
-    closest = info.get("goal_distance")
+    first = closest = info.get("goal_distance")
     terminated = truncated = False
     while not (terminated or truncated) and steps < spec.max_steps:
         action = agent.act(obs)
@@ -140,6 +143,7 @@ def run_episode(spec: EpisodeSpec, env: "gym.Env", agent: "Agent",
         wall_s=time.perf_counter() - start,
         frames=frames,
         goal_distance=None if final is None else float(final),
+        start_goal_distance=None if first is None else float(first),
         closest_goal_distance=None if closest is None else float(closest),
     )
 

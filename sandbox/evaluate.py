@@ -402,13 +402,14 @@ def aggregate(entries: list[dict[str, Any]], walls: list[float]) -> dict[str, An
 
 
 def failures_goal_distance(entries: list[dict[str, Any]]) -> dict[str, Any] | None:
-    """How near the failed episodes came: the median of their ``goal_distance`` at the end
-    and at their closest (m), or None where no failure recorded one (all succeeded, or a
-    task without a goal distance)."""
+    """How near the failed episodes came: the median of their ``goal_distance`` at the start,
+    at their closest and at the end (m), or None where no failure recorded one (all
+    succeeded, or a task without a goal distance)."""
     failed = [e for e in entries if not e["success"] and e.get("goal_distance") is not None]
     if not failed:
         return None
     return {"episodes": len(failed),
+            "median_start_m": float(np.median([e["start_goal_distance"] for e in failed])),
             "median_final_m": float(np.median([e["goal_distance"] for e in failed])),
             "median_closest_m": float(np.median([e["closest_goal_distance"] for e in failed]))}
 
@@ -540,9 +541,10 @@ def results_markdown(results: dict[str, Any]) -> str:
             if agg.get("failures_goal_distance")]
     if near:
         lines += ["", "Failed episodes' distance from the goal (`goal_distance`, what the success "
-                  "threshold applies to), median at the end / at their closest: "
-                  + ", ".join(f"{name} {100 * d['median_final_m']:.1f} / "
-                              f"{100 * d['median_closest_m']:.1f} cm ({d['episodes']} failed)"
+                  "threshold applies to), median at the start / at their closest / at the end: "
+                  + ", ".join(f"{name} {100 * d['median_start_m']:.1f} / "
+                              f"{100 * d['median_closest_m']:.1f} / "
+                              f"{100 * d['median_final_m']:.1f} cm ({d['episodes']} failed)"
                               for name, d in near)]
     seconds = results["aggregated"].get("agent_seconds")
     if seconds:

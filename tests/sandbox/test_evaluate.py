@@ -133,21 +133,24 @@ def test_run_episode_records_one_frame_per_step_plus_reset():
             obs, _, _, _, info = env.step(agent.act(obs))
             distances.append(info["goal_distance"])
         assert result.goal_distance == pytest.approx(distances[-1])
+        assert result.start_goal_distance == pytest.approx(distances[0])
         assert result.closest_goal_distance == pytest.approx(min(distances))
     finally:
         env.close()
 
 
 def test_failures_goal_distance_takes_medians_of_failed_episodes_only():
-    def entry(success, final, closest):
-        return {"success": success, "goal_distance": final, "closest_goal_distance": closest}
+    def entry(success, start, final, closest):
+        return {"success": success, "start_goal_distance": start, "goal_distance": final,
+                "closest_goal_distance": closest}
 
-    entries = [entry(False, 0.30, 0.10), entry(False, 0.10, 0.02), entry(False, 0.20, 0.06),
-               entry(True, 0.01, 0.01)]
+    entries = [entry(False, 0.2, 0.30, 0.10), entry(False, 0.3, 0.10, 0.02),
+               entry(False, 0.1, 0.20, 0.06), entry(True, 0.4, 0.01, 0.01)]
     assert failures_goal_distance(entries) == {
-        "episodes": 3, "median_final_m": pytest.approx(0.20), "median_closest_m": pytest.approx(0.06)}
+        "episodes": 3, "median_start_m": pytest.approx(0.2), "median_final_m": pytest.approx(0.20),
+        "median_closest_m": pytest.approx(0.06)}
     assert failures_goal_distance(entries[3:]) is None              # nothing failed
-    assert failures_goal_distance([entry(False, None, None)]) is None   # a task without one
+    assert failures_goal_distance([entry(False, None, None, None)]) is None   # a task without one
     assert failures_goal_distance([{"success": False}]) is None      # results written before
 
 
@@ -210,7 +213,8 @@ def test_cli_eval_writes_results_videos_table_and_plot(one_worker_run):
     if failed:
         near = agg["failures_goal_distance"]
         assert near["episodes"] == len(failed)
-        assert f"{TASK} {100 * near['median_final_m']:.1f} / " in table
+        assert (f"{TASK} {100 * near['median_start_m']:.1f} / {100 * near['median_closest_m']:.1f}"
+                f" / {100 * near['median_final_m']:.1f} cm") in table
     assert f"- observations: {TASK} 180x320" in table
     png = (out / "success.png").read_bytes()
     assert png.startswith(b"\x89PNG") and len(png) > 1000
@@ -302,7 +306,7 @@ def test_cli_oracle_succeeds_and_workers_agree(tmp_path):
             assert e["video"].endswith("_success.mp4") and e["steps"] < 80
             assert len(decode(tmp_path / "one" / e["video"])) == e["steps"] + 1
             assert e["goal_distance"] < 0.05          # block2block's threshold
-        assert e["closest_goal_distance"] <= e["goal_distance"]
+        assert e["closest_goal_distance"] <= min(e["goal_distance"], e["start_goal_distance"])
     strip = (lambda entries: [{k: v for k, v in e.items() if k != "video"} for e in entries])
     assert strip(one["per_episode"]) == strip(two["per_episode"])
 
