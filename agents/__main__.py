@@ -233,6 +233,13 @@ def main(argv: list[str] | None = None) -> int:
                                       "checkpoint's)")
     p.add_argument("--schedule", choices=("full", "pyramid"),
                    help="sampling order of the new frames (default: the checkpoint's, full)")
+    p.add_argument("--episodes", type=int,
+                   help="score the first N episodes of the latents only (default: all)")
+    p.add_argument("--candidates", type=int, default=1,
+                   help="plans sampled per start; the one --select picks is scored (default 1)")
+    p.add_argument("--select", default="medoid", choices=("medoid", "text"),
+                   help="which candidate, as the agent's option: the medoid, or the plan the "
+                        "instruction explains best (default medoid)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--readout", help="an object-state readout of the image slots: also score "
                                      "how far from the true places each planned frame puts the "
@@ -495,13 +502,14 @@ def main(argv: list[str] | None = None) -> int:
                        if args.readout else None)
             scores = score_plans(predictor, load_idm(args.idm), lat, args.horizon,
                                  args.samples, args.every, args.guidance_scale, args.seed,
-                                 readout=readout)
+                                 readout=readout, episodes=args.episodes,
+                                 candidates=args.candidates, select=args.select)
         except (CheckpointError, ValueError, FileNotFoundError) as exc:
             raise SystemExit(f"eval-plans: {exc}") from exc
         scores.update(predictor=args.predictor, idm=args.idm, latents=args.latents,
                       readout=args.readout,
                       sampling_steps=args.sampling_steps, guidance=args.guidance,
-                      schedule=args.schedule, seed=args.seed)
+                      schedule=args.schedule, seed=args.seed, first_episodes=args.episodes)
         text = json.dumps(scores, indent=2)
         print(text)
         if args.json:

@@ -42,9 +42,12 @@ def control_config(family: str, options: dict[str, Any]) -> ControlConfig:
     unknown = sorted(set(options) - set(valid))
     if unknown:
         raise ValueError(f"unknown agent options {unknown}; valid: {', '.join(valid)}")
-    cast = {k: (str(v) if k in ("mode", "guidance", "encode", "schedule", "device") else
+    words = ("mode", "guidance", "encode", "schedule", "device", "plan_noise",
+             "select")
+    cast = {k: (str(v) if k in words else
                 None if str(v).lower() == "none" else
-                float(v) if k == "guidance_scale" else int(v)) for k, v in options.items()}
+                float(v) if k in ("guidance_scale", "ensemble_decay") else int(v))
+            for k, v in options.items()}
     return replace(DEFAULTS[family], **cast)
 
 

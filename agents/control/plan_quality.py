@@ -24,16 +24,17 @@ import torch
 import torch.nn.functional as F
 
 from agents.checkpoint import CheckpointError
-from agents.control.slotdit_agent import plan_actions
+from agents.control.slotdit_agent import SELECT, medoid, plan_actions
 from agents.slotdit.latents import Latents
 from agents.slots.readout import position_errors
 
 
-def start_frames(lat: Latents, horizon: int, every: int) -> list[tuple[int, int]]:
-    """(episode, frame) pairs: frames 0, every, 2 every, ... of each episode that have
-    ``horizon`` recorded actions after them."""
-    return [(e, t) for e in range(lat.num_episodes)
-            for t in range(0, lat.length(e) - horizon, every)]
+def start_frames(lat: Latents, horizon: int, every: int,
+                 episodes: int | None = None) -> list[tuple[int, int]]:
+    """(episode, frame) pairs: frames 0, every, 2 every, ... of each episode (the first
+    ``episodes``, or all) that have ``horizon`` recorded actions after them."""
+    n = lat.num_episodes if episodes is None else min(episodes, lat.num_episodes)
+    return [(e, t) for e in range(n) for t in range(0, lat.length(e) - horizon, every)]
 
 
 def _check(predictor, idm, lat: Latents) -> None:
@@ -61,13 +62,22 @@ def _check(predictor, idm, lat: Latents) -> None:
 @torch.no_grad()
 def score_plans(predictor, idm, lat: Latents, horizon: int = 9, samples: int = 3,
                 every: int = 9, guidance_scale: float | None = None, seed: int = 0,
-                batch_size: int = 64, readout=None) -> dict[str, Any]:
-    """Scores (see the module doc) over ``samples`` plans from each start frame."""
-    if horizon < 1 or samples < 1 or every < 1:
-        raise ValueError(f"horizon, samples and every must be >= 1, got {horizon}, {samples}, "
-                         f"{every}")
+                batch_size: int = 64, readout=None,
+                episodes: int | None = None, candidates: int = 1,
+                select: str = "medoid") -> dict[str, Any]:
+    """Scores (see the module doc) over ``samples`` plans from each start frame of the first
+    ``episodes`` episodes (None: all; e.g. a training set's first few, to compare with held-out
+    ones). With ``candidates`` N > 1 each plan is the one of N that ``select`` picks, as the
+    agent's options of those names do, and ``best_of_candidates`` scores the one nearest the
+    oracle's actions (what a perfect pick would reach)."""
+    if horizon < 1 or samples < 1 or every < 1 or (episodes is not None and episodes < 1):
+        raise ValueError(f"horizon, samples, every and episodes must be >= 1, got {horizon}, "
+                         f"{samples}, {every}, {episodes}")
+    if candidates < 1 or select not in SELECT:
+        raise ValueError(f"candidates must be >= 1 and select one of {', '.join(SELECT)}, got "
+                         f"{candidates}, {select!r}")
     _check(predictor, idm, lat)
-    starts = start_frames(lat, horizon, every)
+    starts = start_frames(lat, horizon, every, episodes)
     if not starts:
         raise ValueError(f"no episode in the latents has more than {horizon} frames")
     begin = time.perf_counter()
@@ -80,17 +90,29 @@ def score_plans(predictor, idm, lat: Latents, horizon: int = 9, samples: int = 3
     on_true = plan_actions(idm, true[:, 0], true[:, 1:])
     from_true = ((on_true - oracle) ** 2).mean() / base
     gen = torch.Generator().manual_seed(seed)
-    errors, aligned, sizes, steps_cos, places = [], [], [], [], []
+    errors, aligned, sizes, steps_cos, places, best_errors = [], [], [], [], [], []
+    n = candidates
     still = None
     if readout is not None:
         still = position_errors(readout, true[:, :1].expand(-1, horizon, -1, -1), true[:, 1:])
     for _ in range(samples):
         for lo in range(0, len(starts), batch_size):
             hi = min(lo + batch_size, len(starts))
-            ctx = true[lo:hi, :1]
-            futures = predictor.rollout(ctx, horizon, words[lo:hi], guidance_scale, gen)
+            ctx = true[lo:hi, :1].repeat_interleave(n, 0)                 # (b N, 1, S, D)
+            texts = [w for w in words[lo:hi] for _ in range(n)]
+            futures = predictor.rollout(ctx, horizon, texts, guidance_scale, gen)
             acts = plan_actions(idm, ctx[:, 0], futures)
             ref = oracle[lo:hi]
+            if n > 1:
+                each = acts.unflatten(0, (hi - lo, n))                        # (b, N, H, A)
+                best_errors.append(((each - ref[:, None]) ** 2).mean((2, 3)).min(1).values)
+                if select == "text":
+                    pick = predictor.text_evidence(ctx, futures, texts, gen).view(-1, n)
+                    pick = pick.argmax(1)
+                else:
+                    pick = torch.tensor([medoid(a) for a in each])
+                rows = torch.arange(hi - lo) * n + pick
+                acts, futures = acts[rows], futures[rows]
             errors.append(((acts - ref) ** 2).mean((1, 2)))
             cos = F.cosine_similarity(acts.sum(1), ref.sum(1), dim=-1)
             aligned.append(cos > math.cos(math.pi / 4))
@@ -117,4 +139,7 @@ def score_plans(predictor, idm, lat: Latents, horizon: int = 9, samples: int = 3
             "true_step_cosine": [round(c, 3) for c in
                                  F.cosine_similarity(on_true, oracle, dim=-1).mean(0).tolist()],
             **where,
+            **({"candidates": n, "select": select,
+                "best_of_candidates": (torch.cat(best_errors).mean() / base).item()}
+               if n > 1 else {}),
             "seconds": round(time.perf_counter() - begin, 1)}

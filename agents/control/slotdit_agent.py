@@ -7,14 +7,25 @@ slot sets from it, turn each consecutive pair (current, f1), (f1, f2), ... into 
 delta with the IDM, apply the first ``execute`` of them (all 9 by default, as in the paper),
 then re-encode and plan again, until the env reports success or the step limit. With
 ``candidates`` N > 1 each re-plan samples N plans in one batch and acts on the medoid: the plan
-whose actions are nearest (summed L2) to the other plans' (not in the paper). With ``track``
+whose actions are nearest (summed L2) to the other plans' (not in the paper); with
+``select="text"`` on the plan the instruction explains best, by the DiT's own denoising errors
+with the instruction and with the null caption (``Predictor.text_evidence``, a diffusion
+classifier; not in the paper). With ``track``
 the plan is still sampled every ``execute`` steps, but each action after its first comes from
 the IDM on (the newest observed slots, the plan's slots for the next step), so the plan is
 tracked from where the scene really is (not in the paper). With ``smooth`` W > 1 the plan's
 ``horizon`` actions are replaced by their centred moving average over W steps (shorter at the
 plan's ends) before the first ``execute`` are taken: the IDM reads each step from two noisy
 predicted slot sets, and averaging neighbouring steps trades that noise for a shorter, rounder
-path (not in the paper). Every
+path (not in the paper). With ``ensemble`` K > 1 (temporal ensembling, as in ACT) each action
+is the weighted mean of what the newest K plans planned for that step, a plan that began k steps
+before it weighted ``exp(-ensemble_decay * k)`` (0: equally); plans overlap where ``execute`` is
+less than ``horizon``, so each step's action averages plans made from different observations
+(not in the paper). With ``plan_noise="fixed"`` every plan of an episode starts from the same
+noise (the generator re-seeded with the agent's seed before each plan); DDIM with eta 0 is then a
+fixed function of the observation, so nearby observations give nearby plans, where by default
+(``"fresh"``) each plan draws new noise and may take another of the plans the DiT allows (not
+in the paper). Every
 observation is encoded, also between plans, so the slot model's transition keeps its state;
 with ``encode="fresh"`` each frame is encoded from the initial slots instead, with
 ``encode="window"`` the newest ``encode_window`` frames as one clip (neither in the paper; see
@@ -42,6 +53,10 @@ from agents.slotdit.diffusion import SCHEDULES
 from sandbox.episode import instruction_text
 
 
+PLAN_NOISE = ("fresh", "fixed")
+SELECT = ("medoid", "text")
+
+
 @dataclass(frozen=True)
 class ControlConfig:
     mode: str = "closed"              # "closed" (LanguageTable) or "open" (CLIPort)
@@ -53,8 +68,12 @@ class ControlConfig:
     guidance: str | None = None       # what guidance drops: None, the checkpoint's ("history+text")
     schedule: str | None = None       # "full" or "pyramid" (agents.slotdit.diffusion); None: "full"
     candidates: int = 1               # plans sampled per re-plan; the medoid's actions are used
+    select: str = "medoid"            # which candidate: "medoid" or "text" (the text's best)
     track: int = 0                    # 1: each action from (observed slots, the plan's next)
     smooth: int = 1                   # odd W: the plan's actions averaged over W steps
+    ensemble: int = 1                 # K: each action averaged over the newest K plans' for it
+    ensemble_decay: float = 0.0       # a plan k steps old weighs exp(-decay k) in the average
+    plan_noise: str = "fresh"         # "fresh": new noise each plan; "fixed": the same each plan
     encode: str | None = None         # image slots: recurrent, fresh or window; None: the agent's
     encode_window: int = 4            # frames of a "window" encoding's clip
     device: str = "cpu"               # where SlotDiT samples (agents.device); the rest: CPU
@@ -78,6 +97,18 @@ class ControlConfig:
             check_encoding(self.encode)
         if self.smooth < 1 or self.smooth % 2 == 0:
             raise ValueError(f"smooth must be an odd number of steps (1: off), got {self.smooth}")
+        if self.select not in SELECT:
+            raise ValueError(f"select must be one of {', '.join(SELECT)}, got {self.select!r}")
+        if self.plan_noise not in PLAN_NOISE:
+            raise ValueError(f"plan_noise must be one of {', '.join(PLAN_NOISE)}, got "
+                             f"{self.plan_noise!r}")
+        if self.ensemble < 1:
+            raise ValueError(f"ensemble must be at least 1 plan (1: off), got {self.ensemble}")
+        if self.ensemble_decay < 0:
+            raise ValueError(f"ensemble_decay must be >= 0, got {self.ensemble_decay}")
+        if self.ensemble > 1 and (self.mode != "closed" or self.track):
+            raise ValueError("ensemble averages closed-loop plans' actions; it needs "
+                             "mode='closed' and track=0")
         from agents.device import resolve
 
         resolve(self.device, "the agent option device")
@@ -135,6 +166,7 @@ class SlotDiTAgent:
         self.slot_history: list[torch.Tensor] = []   # observed slots, one per observation
         self.plans: list[torch.Tensor] = []          # generated future slots, one per plan
         self.plan_starts: list[int] = []             # the observation index each plan began at
+        self.plan_actions: list[np.ndarray] = []     # each plan's actions (H, A), unclipped
         self._queue: list[np.ndarray] = []
         self._instruction = ""
         self._observed_first = False
@@ -148,6 +180,7 @@ class SlotDiTAgent:
         self.generator.manual_seed(self.seed)
         self._instruction = instruction_text(obs.get("instruction", info.get("instruction")))
         self.slot_history, self.plans, self.plan_starts, self._queue = [], [], [], []
+        self.plan_actions = []
         start = time.perf_counter()
         self.slot_history.append(self.observer.reset(obs, info))
         self.timings.add("encode", start)
@@ -165,7 +198,21 @@ class SlotDiTAgent:
         k = len(self.slot_history) - 1 - self.plan_starts[-1]    # steps since the plan began
         if self.cfg.track and self.cfg.mode == "closed" and k > 0:
             action = self.track_action(self.slot_history[-1], self.plans[-1][k])
+        elif self.cfg.ensemble > 1:
+            action = self.ensembled_action(len(self.slot_history) - 1)
         return action
+
+    def ensembled_action(self, step: int) -> np.ndarray:
+        """The weighted mean of the actions that the newest ``ensemble`` plans planned for
+        observation index ``step`` (those whose horizon reaches it), clipped."""
+        total, weight = 0.0, 0.0
+        for start, actions in zip(self.plan_starts[-self.cfg.ensemble:],
+                                  self.plan_actions[-self.cfg.ensemble:]):
+            k = step - start
+            if 0 <= k < len(actions):
+                w = float(np.exp(-self.cfg.ensemble_decay * k))
+                total, weight = total + w * actions[k], weight + w
+        return self._clip(total / weight).astype(np.float32)
 
     @torch.no_grad()
     def track_action(self, observed: torch.Tensor, planned: torch.Tensor) -> np.ndarray:
@@ -184,6 +231,8 @@ class SlotDiTAgent:
         """Actions from the latest observed slots (C, S, D), the newest last: the first
         ``execute`` (closed loop) or the single pick-and-place (open loop)."""
         start = time.perf_counter()
+        if self.cfg.plan_noise == "fixed":
+            self.generator.manual_seed(self.seed)
         n = self.cfg.candidates
         current = context[-1]
         futures = self.predictor.rollout(context[None].expand(n, *context.shape),
@@ -195,12 +244,23 @@ class SlotDiTAgent:
             pairs = torch.stack([current.expand_as(futures[:, -1]), futures[:, -1]], 1)
             actions = self.idm(pairs)                                    # (N, 1, A)
         else:
-            actions = plan_actions(self.idm, current, futures)          # (N, H, A)
-            actions = moving_average(actions, self.cfg.smooth)[:, : self.cfg.execute]
-        best = medoid(actions)
+            whole = moving_average(plan_actions(self.idm, current, futures),
+                                   self.cfg.smooth)                      # (N, H, A)
+            actions = whole[:, : self.cfg.execute]
         self.timings.add("idm", start)
+        if self.cfg.select == "text" and n > 1:
+            start = time.perf_counter()
+            evidence = self.predictor.text_evidence(context[None].expand(n, *context.shape),
+                                                    futures, [self._instruction] * n,
+                                                    self.generator)
+            best = int(evidence.argmax())
+            self.timings.add("sample", start)
+        else:
+            best = medoid(actions)
         self.plans.append(futures[best])
         self.plan_starts.append(len(self.slot_history) - 1)
+        if self.cfg.mode == "closed":
+            self.plan_actions.append(whole[best].double().numpy())
         return [a.astype(np.float32) for a in self._clip(actions[best].double().numpy())]
 
     # -- pictures ----------------------------------------------------------------------------

@@ -247,6 +247,35 @@ class Diffusion:
         return x
 
     @torch.no_grad()
+    def text_evidence(self, model: ModelFn, x0: torch.Tensor, context: torch.Tensor,
+                      text: torch.Tensor, text_mask: torch.Tensor,
+                      levels: tuple[int, ...] = (200, 400, 600, 800),
+                      generator: torch.Generator | None = None) -> torch.Tensor:
+        """How much better the instruction explains the new frames of ``x0`` (B, T, S, D;
+        ``context`` (B, T) True for observed frames, kept clean) than the null caption does: at
+        each of ``levels`` the new frames are noised (one noise for every sample, so samples
+        are compared on the same draw), and the null caption's v-error minus the text's, mean
+        over the new frames, is averaged over the levels -> (B,). A diffusion classifier's
+        estimate of log p(x | text) - log p(x | null), up to scale; higher: more the text's."""
+        b, t = x0.shape[:2]
+        new = ~context.to(torch.bool)
+        out = torch.zeros(b, device=x0.device)
+        null = torch.tensor([False, True], device=x0.device).repeat(b)
+        for level in levels:
+            k = torch.where(new, level, -1)                                # -1: clean
+            noise = torch.randn(x0.shape[1:], generator=generator).to(x0).expand_as(x0)
+            xk = torch.where(new.view(b, t, 1, 1), self.q_sample(x0, k, noise), x0)
+            target = self.v_target(x0, k, noise)
+            xx = xk.repeat_interleave(2, 0)
+            kk = k.clamp(min=0).repeat_interleave(2, 0)
+            v = model(xx, kk, text.repeat_interleave(2, 0), text_mask.repeat_interleave(2, 0),
+                      null).unflatten(0, (b, 2))
+            err = ((v - target[:, None]) ** 2).mean((-2, -1))                # (B, 2, T)
+            gap = (err[:, 1] - err[:, 0]) * new
+            out += gap.sum(1) / new.sum(1).clamp(min=1)
+        return out / len(levels)
+
+    @torch.no_grad()
     def rollout(self, model: ModelFn, context: torch.Tensor, horizon: int, text: torch.Tensor,
                 text_mask: torch.Tensor, guidance_scale: float | None = None,
                 generator: torch.Generator | None = None) -> torch.Tensor:

@@ -142,6 +142,22 @@ class Predictor:
         return self.norm.decode(out).to(context.device)
 
 
+    @torch.no_grad()
+    def text_evidence(self, context: torch.Tensor, futures: torch.Tensor,
+                      instructions: list[str],
+                      generator: torch.Generator | None = None) -> torch.Tensor:
+        """Observed latents (B, C, S, D) and planned ones (B, H, S, D) -> (B,): how much better
+        each instruction explains the plan's first window than the null caption does
+        (``Diffusion.text_evidence``), on the CPU."""
+        dev = self.device
+        x = torch.cat([context, futures], 1)[:, : self.diffusion.cfg.window]
+        observed = (torch.arange(x.shape[1]) < context.shape[1]).expand(x.shape[:2])
+        tok, mask = self.text(instructions)
+        return self.diffusion.text_evidence(self.net, self.norm.encode(x.to(dev)),
+                                            observed.to(dev), tok.to(dev), mask.to(dev),
+                                            generator=generator).cpu()
+
+
 def save_predictor(folder: Path, net: SlotDiT, dcfg: DiffusionConfig, text: TextEncoder,
                    norm: LatentNorm, spec: dict[str, Any], **facts: Any) -> None:
     ckpt.save_weights(folder, net)

@@ -292,6 +292,20 @@ def _first_plan(env, **options):
     return agent, [agent.act(obs)] + agent._queue
 
 
+def _steps(env, steps, **options):
+    """A ``slotdit-state`` agent (2 DDIM steps, ``options``) acting ``steps`` times on episode
+    0 of TASK: the agent and its actions (steps, 2)."""
+    agent = make_agent("slotdit-state", get_task(TASK), env, 0,
+                       {"sampling_steps": "2", **options})
+    obs, info = env.reset(seed=task_episode_seed(0, TASK, 0))
+    agent.reset(obs, info)
+    actions = []
+    for _ in range(steps):
+        actions.append(agent.act(obs))
+        obs, *_ = env.step(actions[-1])
+    return agent, np.array(actions)
+
+
 def test_candidates_act_on_the_medoid_plan(checkpoints, monkeypatch):
     from agents.control.slotdit_agent import ControlConfig, medoid
 
@@ -323,26 +337,38 @@ def test_candidates_act_on_the_medoid_plan(checkpoints, monkeypatch):
     env.close()
 
 
+def test_text_selection_acts_on_the_plan_the_instruction_explains_best(checkpoints,
+                                                                       monkeypatch):
+    from agents.control.slotdit_agent import ControlConfig
+
+    with pytest.raises(ValueError, match="select must be one of medoid, text"):
+        ControlConfig(select="best")
+    monkeypatch.setenv(ENV_VAR, str(checkpoints))
+    env = get_task(TASK).make_env(image_size=None)
+    agent, (first, *rest) = _first_plan(env, candidates="4", select="text")
+    # the same seed's 4 candidates and, on the generator after them, their text evidence
+    context = torch.stack(agent.slot_history[-1:])
+    gen = torch.Generator().manual_seed(0)
+    futures = agent.predictor.rollout(context[None].expand(4, *context.shape), 9,
+                                      [agent._instruction] * 4, None, gen)
+    evidence = agent.predictor.text_evidence(context[None].expand(4, *context.shape), futures,
+                                             [agent._instruction] * 4, gen)
+    assert evidence.shape == (4,) and len(set(evidence.tolist())) == 4
+    assert torch.equal(agent.plans[0], futures[int(evidence.argmax())])
+    env.close()
+
+
 def test_tracking_acts_from_the_observed_slots_to_the_plans_next(checkpoints, monkeypatch):
     from agents.control.slotdit_agent import ControlConfig
 
     with pytest.raises(ValueError, match="track must be 0 or 1"):
         ControlConfig(track=2)
     monkeypatch.setenv(ENV_VAR, str(checkpoints))
-    spec = get_task(TASK)
-    env = spec.make_env(image_size=None)
+    env = get_task(TASK).make_env(image_size=None)
     runs = {}
     for track in (0, 1):
-        agent = make_agent("slotdit-state", spec, env, 0,
-                           {"sampling_steps": "2", "track": str(track), "execute": "4"})
-        obs, info = env.reset(seed=task_episode_seed(0, TASK, 0))
-        agent.reset(obs, info)
-        actions = []
-        for _ in range(6):
-            actions.append(agent.act(obs))
-            obs, *_ = env.step(actions[-1])
-        assert len(agent.plans) == 2 and agent.plan_starts == [0, 4]
-        runs[track] = agent, np.array(actions)
+        runs[track] = _steps(env, 6, track=str(track), execute="4")
+        assert len(runs[track][0].plans) == 2 and runs[track][0].plan_starts == [0, 4]
     (plain, a0), (tracked, a1) = runs[0], runs[1]
     assert torch.equal(plain.plans[0], tracked.plans[0])     # the same first plan
     assert np.allclose(a0[0], a1[0])                       # a plan's first action is unchanged
@@ -381,6 +407,61 @@ def test_smoothing_averages_the_plans_neighbouring_actions(checkpoints, monkeypa
     assert np.allclose(np.array(queues[5]), want, atol=1e-6)
     assert np.allclose(np.array(queues[1]), raw[:4].clamp(-0.1, 0.1).numpy(), atol=1e-6)
     assert not np.allclose(queues[1], queues[5])
+    env.close()
+
+
+def test_ensembling_averages_the_overlapping_plans_actions_for_each_step(checkpoints,
+                                                                         monkeypatch):
+    from agents.control.slotdit_agent import ControlConfig
+
+    for bad, message in (({"ensemble": 0}, "ensemble must be at least 1"),
+                         ({"ensemble_decay": -1.0}, "ensemble_decay must be >= 0"),
+                         ({"ensemble": 2, "track": 1}, "needs mode='closed' and track=0"),
+                         ({"ensemble": 2, "mode": "open"}, "needs mode='closed' and track=0")):
+        with pytest.raises(ValueError, match=message):
+            ControlConfig(**bad)
+    monkeypatch.setenv(ENV_VAR, str(checkpoints))
+    env = get_task(TASK).make_env(image_size=None)
+    runs = {}
+    for ensemble in (1, 3):
+        agent, actions = _steps(env, 7, execute="2", ensemble=str(ensemble),
+                                ensemble_decay="0.5")
+        assert agent.plan_starts == [0, 2, 4, 6]
+        assert all(a.shape == (9, 2) for a in agent.plan_actions)     # the whole horizon kept
+        runs[ensemble] = agent, actions
+    (plain, a1), (ens, a3) = runs[1], runs[3]
+    assert np.allclose(a1[:2], a3[:2], atol=1e-6)       # one plan only covers steps 0 and 1
+    for step in range(7):
+        covering = [(s, p) for s, p in zip(ens.plan_starts, ens.plan_actions)
+                    if s <= step][-3:]                  # the newest 3 plans begun by then
+        w = np.exp(-0.5 * np.array([step - s for s, _ in covering]))
+        want = sum(wi * p[step - s] for wi, (s, p) in zip(w, covering)) / w.sum()
+        assert np.allclose(a3[step], np.clip(want, -0.1, 0.1), atol=1e-6)
+    assert not np.allclose(a1[2:], a3[2:])              # the overlap changed the actions
+    env.close()
+
+
+def test_fixed_plan_noise_gives_the_same_plan_for_the_same_observation(checkpoints,
+                                                                       monkeypatch):
+    from agents.control.slotdit_agent import ControlConfig
+
+    with pytest.raises(ValueError, match="plan_noise must be one of fresh, fixed"):
+        ControlConfig(plan_noise="warm")
+    monkeypatch.setenv(ENV_VAR, str(checkpoints))
+    spec = get_task(TASK)
+    env = spec.make_env(image_size=None)
+    plans = {}
+    for noise in ("fresh", "fixed"):
+        agent = make_agent("slotdit-state", spec, env, 0,
+                           {"sampling_steps": "2", "plan_noise": noise})
+        obs, info = env.reset(seed=task_episode_seed(0, TASK, 0))
+        agent.reset(obs, info)
+        context = torch.stack(agent.slot_history[-1:])
+        plans[noise] = [np.array(agent.plan(context)) for _ in range(3)]
+    fresh, fixed = plans["fresh"], plans["fixed"]
+    assert np.allclose(fresh[0], fixed[0])          # the first plan: the seed's noise either way
+    assert all(np.array_equal(fixed[0], p) for p in fixed[1:])
+    assert not np.allclose(fresh[0], fresh[1]) and not np.allclose(fresh[1], fresh[2])
     env.close()
 
 

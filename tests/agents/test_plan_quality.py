@@ -1,6 +1,7 @@
 """``eval-plans``: the shipped state-slot SlotDiT's plans, read by the shipped IDM, point where
 the oracle pushed on fresh test-split episodes (far above the 45-degree cone's chance), and
-checkpoints of different slot layouts are refused with both layouts named."""
+checkpoints of different slot layouts are refused with both layouts named. The DiT's text
+evidence (a diffusion classifier) prefers each episode's own instruction for its true future."""
 
 import json
 
@@ -30,12 +31,16 @@ def fresh_state(tmp_path_factory):
     return path
 
 
-def test_shipped_state_plans_point_where_the_oracle_pushed(fresh_state, tmp_path):
-    out = tmp_path / "plans.json"
+def _eval_plans(latents, out, *extra):
+    """``eval-plans`` of the shipped state DiT and IDM on ``latents``: the scores it wrote."""
     assert main(["eval-plans", "--predictor", str(STATE["predictor"]), "--idm",
-                 str(STATE["idm"]), "--latents", str(fresh_state), "--samples", "4",
-                 "--guidance", "text", "--json", str(out)]) == 0
-    scores = json.loads(out.read_text())
+                 str(STATE["idm"]), "--latents", str(latents), "--json", str(out), *extra]) == 0
+    return json.loads(out.read_text())
+
+
+def test_shipped_state_plans_point_where_the_oracle_pushed(fresh_state, tmp_path):
+    scores = _eval_plans(fresh_state, tmp_path / "plans.json", "--samples", "4",
+                         "--guidance", "text")
     assert scores["starts"] >= 5 and scores["samples"] == 4
     assert scores["true_slots"] < 0.05          # the IDM on the true future: near exact
     assert scores["plan"] < 0.9                 # better than always pushing the mean delta
@@ -54,6 +59,19 @@ def test_start_frames_leave_a_full_horizon():
         def length(self, e):
             return (10, 25)[e]
     assert start_frames(Lat(), 9, 9) == [(0, 0), (1, 0), (1, 9)]
+    assert start_frames(Lat(), 9, 9, episodes=1) == [(0, 0)]     # the first episode only
+    assert start_frames(Lat(), 9, 9, episodes=5) == start_frames(Lat(), 9, 9)
+
+
+def test_the_first_episodes_only_are_scored(fresh_state, tmp_path):
+    scores = _eval_plans(fresh_state, tmp_path / "plans.json", "--samples", "1",
+                         "--episodes", "2")
+    assert scores["episodes"] <= 2 and scores["first_episodes"] == 2
+    lat = Latents.load(fresh_state)
+    assert scores["starts"] == len(start_frames(lat, 9, 9, 2)) < len(start_frames(lat, 9, 9))
+    with pytest.raises(SystemExit, match="episodes must be >= 1"):
+        main(["eval-plans", "--predictor", str(STATE["predictor"]), "--idm",
+              str(STATE["idm"]), "--latents", str(fresh_state), "--episodes", "0"])
 
 
 def test_other_slot_layouts_are_refused(fresh_state):
@@ -61,3 +79,40 @@ def test_other_slot_layouts_are_refused(fresh_state):
     with pytest.raises(CheckpointError, match="different \\(slots, slot dim\\)"):
         score_plans(load_predictor(image["predictor"], 2), load_idm(STATE["idm"]),
                     Latents.load(fresh_state), samples=1)
+
+
+def test_text_evidence_prefers_the_episodes_own_instruction(fresh_state):
+    import torch
+
+    predictor = load_predictor(STATE["predictor"], 2)
+    lat = Latents.load(fresh_state)
+    starts = start_frames(lat, 9, 3)
+    index = torch.tensor([int(lat.offsets[e]) + t for e, t in starts])
+    true = lat.slots[index[:, None] + torch.arange(10)]
+    own = [lat.instructions[e] for e, _ in starts]
+    other = [lat.instructions[(e + 1) % lat.num_episodes] for e, _ in starts]
+    differ = torch.tensor([a != b for a, b in zip(own, other)])
+    assert differ.sum() >= 5
+
+    def evidence(words):
+        gen = torch.Generator().manual_seed(0)
+        return predictor.text_evidence(true[:, :1], true[:, 1:], words, gen)
+
+    first = evidence(own)
+    assert torch.equal(first, evidence(own))          # seeded: the same draws, the same scores
+    assert (first > evidence(other))[differ].float().mean() >= 0.8
+    assert torch.equal(evidence(own)[~differ], evidence(other)[~differ])
+
+
+def test_candidates_are_picked_and_the_best_pick_bounds_them(fresh_state, tmp_path):
+    scores = {}
+    for select in ("medoid", "text"):
+        scores[select] = _eval_plans(fresh_state, tmp_path / f"{select}.json", "--samples",
+                                     "1", "--candidates", "3", "--select", select)
+        assert scores[select]["candidates"] == 3 and scores[select]["select"] == select
+        assert scores[select]["best_of_candidates"] <= scores[select]["plan"]
+    # the same candidates (one seed), so the same best one, whichever is acted on
+    assert scores["medoid"]["best_of_candidates"] == scores["text"]["best_of_candidates"]
+    with pytest.raises(ValueError, match="select one of medoid, text"):
+        score_plans(load_predictor(STATE["predictor"], 2), load_idm(STATE["idm"]),
+                    Latents.load(fresh_state), samples=1, candidates=2, select="best")
