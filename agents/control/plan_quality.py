@@ -12,6 +12,10 @@ step of the plan, the mean cosine between its action and the oracle's at that st
 plans and (``true_step_cosine``) for the IDM on the true future slots: a plan whose first
 actions carry the summed direction can still point anywhere by its last. ``python -m agents
 eval-plans``.
+
+``instruction_preference`` asks whether the predictor's text evidence (the diffusion classifier
+that the agent's ``select=text`` picks plans by) reads the instruction on true futures
+(``bench/text_evidence.py``).
 """
 
 from __future__ import annotations
@@ -143,3 +147,31 @@ def score_plans(predictor, idm, lat: Latents, horizon: int = 9, samples: int = 3
                 "best_of_candidates": (torch.cat(best_errors).mean() / base).item()}
                if n > 1 else {}),
             "seconds": round(time.perf_counter() - begin, 1)}
+
+
+def instruction_preference(predictor, lat: Latents, every: int = 9,
+                           seed: int = 0) -> dict[str, Any]:
+    """Does the predictor's text evidence read the instruction? On the true future of windows
+    starting every ``every`` frames (frame 0 observed, the rest as the plan), the share of those
+    whose own instruction has higher ``text_evidence`` than the next episode's (where that one
+    differs), and the mean evidence of each; one noise draw for both instructions."""
+    window = predictor.diffusion.cfg.window
+    starts = start_frames(lat, window - 1, every)
+    if len(starts) < 2:
+        raise ValueError(f"need at least 2 windows of {window} frames, got {len(starts)}")
+    index = torch.tensor([int(lat.offsets[e]) + t for e, t in starts])
+    true = lat.slots[index[:, None] + torch.arange(window)]
+    own = [lat.instructions[e] for e, _ in starts]
+    other = [lat.instructions[(e + 1) % lat.num_episodes] for e, _ in starts]
+    differ = torch.tensor([a != b for a, b in zip(own, other)])
+    if not differ.any():
+        raise ValueError("every window has the same instruction; nothing to compare")
+
+    def evidence(words):
+        return predictor.text_evidence(true[:, :1], true[:, 1:], words,
+                                       torch.Generator().manual_seed(seed))
+
+    e_own, e_other = evidence(own), evidence(other)
+    return {"windows": len(starts), "compared": int(differ.sum()),
+            "own_higher": (e_own > e_other)[differ].float().mean().item(),
+            "mean_own": e_own.mean().item(), "mean_other": e_other[differ].mean().item()}

@@ -10,7 +10,7 @@ import pytest
 from agents.__main__ import main
 from agents.checkpoint import CheckpointError
 from agents.control.checkpoints import resolve
-from agents.control.plan_quality import score_plans, start_frames
+from agents.control.plan_quality import instruction_preference, score_plans, start_frames
 from agents.idm.train import load_idm
 from agents.slotdit.latents import Latents, state_slots
 from agents.slotdit.train import load_predictor
@@ -82,26 +82,12 @@ def test_other_slot_layouts_are_refused(fresh_state):
 
 
 def test_text_evidence_prefers_the_episodes_own_instruction(fresh_state):
-    import torch
-
     predictor = load_predictor(STATE["predictor"], 2)
     lat = Latents.load(fresh_state)
-    starts = start_frames(lat, 9, 3)
-    index = torch.tensor([int(lat.offsets[e]) + t for e, t in starts])
-    true = lat.slots[index[:, None] + torch.arange(10)]
-    own = [lat.instructions[e] for e, _ in starts]
-    other = [lat.instructions[(e + 1) % lat.num_episodes] for e, _ in starts]
-    differ = torch.tensor([a != b for a, b in zip(own, other)])
-    assert differ.sum() >= 5
-
-    def evidence(words):
-        gen = torch.Generator().manual_seed(0)
-        return predictor.text_evidence(true[:, :1], true[:, 1:], words, gen)
-
-    first = evidence(own)
-    assert torch.equal(first, evidence(own))          # seeded: the same draws, the same scores
-    assert (first > evidence(other))[differ].float().mean() >= 0.8
-    assert torch.equal(evidence(own)[~differ], evidence(other)[~differ])
+    scores = instruction_preference(predictor, lat, every=3)
+    assert scores["compared"] >= 5 and scores["own_higher"] >= 0.8
+    assert scores["mean_own"] > scores["mean_other"]
+    assert instruction_preference(predictor, lat, every=3) == scores   # seeded: the same draws
 
 
 def test_candidates_are_picked_and_the_best_pick_bounds_them(fresh_state, tmp_path):
