@@ -141,7 +141,6 @@ class Predictor:
                                      tok.to(dev), mask.to(dev), guidance_scale, generator)
         return self.norm.decode(out).to(context.device)
 
-
     @torch.no_grad()
     def text_evidence(self, context: torch.Tensor, futures: torch.Tensor,
                       instructions: list[str],
