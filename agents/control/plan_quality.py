@@ -41,6 +41,13 @@ def start_frames(lat: Latents, horizon: int, every: int,
     return [(e, t) for e in range(n) for t in range(0, lat.length(e) - horizon, every)]
 
 
+def frame_rows(lat: Latents, starts: list[tuple[int, int]], frames: int) -> torch.Tensor:
+    """Rows of ``lat``'s frame arrays (B, frames): each start's frame and the ``frames - 1``
+    after it."""
+    index = torch.tensor([int(lat.offsets[e]) + t for e, t in starts])
+    return index[:, None] + torch.arange(frames)
+
+
 def _check(predictor, idm, lat: Latents) -> None:
     """Refuse a predictor, IDM and latents of different slot layouts, or of open-loop plans."""
     layouts = {"predictor": (predictor.spec.get("num_slots"), predictor.spec.get("slot_dim")),
@@ -85,8 +92,7 @@ def score_plans(predictor, idm, lat: Latents, horizon: int = 9, samples: int = 3
     if not starts:
         raise ValueError(f"no episode in the latents has more than {horizon} frames")
     begin = time.perf_counter()
-    index = torch.tensor([int(lat.offsets[e]) + t for e, t in starts])
-    steps = index[:, None] + torch.arange(horizon + 1)                    # (B, H + 1)
+    steps = frame_rows(lat, starts, horizon + 1)                          # (B, H + 1)
     true = lat.slots[steps]                                               # (B, H + 1, S, D)
     oracle = lat.actions[steps[:, :-1]]                                   # (B, H, A)
     words = [lat.instructions[e] for e, _ in starts]
@@ -159,8 +165,7 @@ def instruction_preference(predictor, lat: Latents, every: int = 9,
     starts = start_frames(lat, window - 1, every)
     if len(starts) < 2:
         raise ValueError(f"need at least 2 windows of {window} frames, got {len(starts)}")
-    index = torch.tensor([int(lat.offsets[e]) + t for e, t in starts])
-    true = lat.slots[index[:, None] + torch.arange(window)]
+    true = lat.slots[frame_rows(lat, starts, window)]
     own = [lat.instructions[e] for e, _ in starts]
     other = [lat.instructions[(e + 1) % lat.num_episodes] for e, _ in starts]
     differ = torch.tensor([a != b for a, b in zip(own, other)])
