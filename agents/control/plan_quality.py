@@ -28,7 +28,7 @@ import torch
 import torch.nn.functional as F
 
 from agents.checkpoint import CheckpointError
-from agents.control.slotdit_agent import SELECT, medoid, plan_actions
+from agents.control.slotdit_agent import SELECT, pick_candidates, plan_actions
 from agents.slotdit.latents import Latents
 from agents.slots.readout import position_errors
 
@@ -116,11 +116,7 @@ def score_plans(predictor, idm, lat: Latents, horizon: int = 9, samples: int = 3
             if n > 1:
                 each = acts.unflatten(0, (hi - lo, n))                        # (b, N, H, A)
                 best_errors.append(((each - ref[:, None]) ** 2).mean((2, 3)).min(1).values)
-                if select == "text":
-                    pick = predictor.text_evidence(ctx, futures, texts, gen).view(-1, n)
-                    pick = pick.argmax(1)
-                else:
-                    pick = torch.tensor([medoid(a) for a in each])
+                pick = pick_candidates(predictor, select, ctx, futures, each, texts, gen)
                 rows = torch.arange(hi - lo) * n + pick
                 acts, futures = acts[rows], futures[rows]
             errors.append(((acts - ref) ** 2).mean((1, 2)))

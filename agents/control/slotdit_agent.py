@@ -248,15 +248,12 @@ class SlotDiTAgent:
                                    self.cfg.smooth)                      # (N, H, A)
             actions = whole[:, : self.cfg.execute]
         self.timings.add("idm", start)
-        if self.cfg.select == "text" and n > 1:
-            start = time.perf_counter()
-            evidence = self.predictor.text_evidence(context[None].expand(n, *context.shape),
-                                                    futures, [self._instruction] * n,
-                                                    self.generator)
-            best = int(evidence.argmax())
+        start = time.perf_counter()
+        best = int(pick_candidates(self.predictor, self.cfg.select,
+                                   context[None].expand(n, *context.shape), futures,
+                                   actions[None], [self._instruction] * n, self.generator)[0])
+        if self.cfg.select == "text" and n > 1:          # the text evidence: more DiT calls
             self.timings.add("sample", start)
-        else:
-            best = medoid(actions)
         self.plans.append(futures[best])
         self.plan_starts.append(len(self.slot_history) - 1)
         if self.cfg.mode == "closed":
@@ -293,6 +290,21 @@ def medoid(actions: torch.Tensor) -> int:
     other candidates' (0 for a single candidate)."""
     flat = actions.flatten(1).double()
     return int(torch.cdist(flat, flat).sum(1).argmin())
+
+
+def pick_candidates(predictor, select: str, context: torch.Tensor, futures: torch.Tensor,
+                    actions: torch.Tensor, texts: list[str],
+                    generator: torch.Generator | None = None) -> torch.Tensor:
+    """For B starts of N candidate plans each, the index (B,) of the one to act on: the
+    medoid of its actions (``select="medoid"``) or the plan its instruction explains best
+    (``"text"``, ``Predictor.text_evidence``). ``actions`` (B, N, K, A); ``context``
+    (B N, C, S, D), ``futures`` (B N, H, S, D) and ``texts`` (B N) run start-major."""
+    b, n = actions.shape[:2]
+    if n == 1:
+        return torch.zeros(b, dtype=torch.long)
+    if select == "text":
+        return predictor.text_evidence(context, futures, texts, generator).view(b, n).argmax(1)
+    return torch.tensor([medoid(a) for a in actions])
 
 
 def moving_average(actions: torch.Tensor, width: int) -> torch.Tensor:
