@@ -10,7 +10,8 @@ import pytest
 from agents.__main__ import main
 from agents.checkpoint import CheckpointError
 from agents.control.checkpoints import resolve
-from agents.control.plan_quality import instruction_preference, score_plans, start_frames
+from agents.control.plan_quality import (frame_rows, instruction_preference, score_plans,
+                                         start_frames)
 from agents.idm.train import load_idm
 from agents.slotdit.latents import Latents, state_slots
 from agents.slotdit.train import load_predictor
@@ -88,6 +89,26 @@ def test_text_evidence_prefers_the_episodes_own_instruction(fresh_state):
     assert scores["compared"] >= 5 and scores["own_higher"] >= 0.8
     assert scores["mean_own"] > scores["mean_other"]
     assert instruction_preference(predictor, lat, every=3) == scores   # seeded: the same draws
+
+
+def test_text_evidence_draws_its_noise_whatever_the_words(fresh_state):
+    # what instruction_preference's comparison rests on: one seed, one noise draw, so a window
+    # whose words are unchanged keeps its score exactly when another window's words change
+    import torch
+
+    predictor = load_predictor(STATE["predictor"], 2)
+    lat = Latents.load(fresh_state)
+    true = lat.slots[frame_rows(lat, start_frames(lat, 9, 3), 10)]
+    words = [lat.instructions[0]] * len(true)
+    other = next(w for w in lat.instructions if w != words[0])
+
+    def evidence(w):
+        return predictor.text_evidence(true[:, :1], true[:, 1:], w,
+                                       torch.Generator().manual_seed(0))
+
+    first, changed = evidence(words), evidence([other] + words[1:])
+    assert torch.equal(first[1:], changed[1:])
+    assert not torch.equal(first[:1], changed[:1])
 
 
 def test_candidates_are_picked_and_the_best_pick_bounds_them(fresh_state, tmp_path):
