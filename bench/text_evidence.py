@@ -34,8 +34,8 @@ def main() -> None:
     ap.add_argument("--out", default="bench/results/text_evidence.json")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
-    scores = instruction_preference(load_predictor(args.predictor, 10), Latents.load(args.latents),
-                               args.every)
+    scores = instruction_preference(load_predictor(args.predictor, 10),
+                                    Latents.load(args.latents), args.every)
     scores.update(predictor=args.predictor, latents=args.latents, every=args.every,
                   machine=f"{platform.machine()}, {torch.get_num_threads()} threads",
                   date=datetime.now(timezone.utc).isoformat(timespec="seconds"))
