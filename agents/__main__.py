@@ -352,7 +352,8 @@ def main(argv: list[str] | None = None) -> int:
         return 0
 
     if args.command == "encode-latents":
-        from agents.slotdit.latents import encode_slots, state_slots
+        from agents.slots.encode import encode_slots
+        from agents.state_slots import state_slots
 
         if args.state == bool(args.slots):
             raise SystemExit("give exactly one of --slots CHECKPOINT or --state")
@@ -362,7 +363,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.state and args.encoding != "recurrent":
             raise SystemExit("--encoding applies to a slot model's slots, not to --state")
         if args.state:
-            from agents.slotdit.latents import Latents
+            from agents.latents import Latents
 
             like = Latents.load(args.names_from).spec if args.names_from else {}
             lat = state_slots(args.data, args.max_episodes, like.get("names"),
@@ -418,13 +419,17 @@ def main(argv: list[str] | None = None) -> int:
         except (ValueError, TypeError) as exc:
             raise SystemExit(f"bad SlotDiT config: {exc}") from exc
         from agents.checkpoint import CheckpointError
+        from agents.idm.consistency import IDMConsistency
+        from agents.readout.consistency import ReadoutConsistency
 
         try:
             result = train_slotdit(args.latents, args.out, cfg, dcfg, tcfg, args.slot_checkpoint,
                                    args.val_latents, args.val_every, args.ckpt_every,
                                    progress=not args.no_progress, max_minutes=args.max_minutes,
                                    init=args.init, device=device,
-                                   text_features=args.text_features)
+                                   text_features=args.text_features,
+                                   auxiliary=[*IDMConsistency.from_config(tcfg),
+                                              *ReadoutConsistency.from_config(tcfg)])
         except CheckpointError as exc:         # a missing, corrupt or mismatched --init
             raise SystemExit(str(exc)) from exc
         except (ValueError, FileNotFoundError) as exc:  # bad latents, text features, --out
@@ -433,7 +438,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0
 
     if args.command == "encode-text":
-        from agents.slotdit.latents import Latents
+        from agents.latents import Latents
         from agents.slotdit.text import make_text_encoder, save_text_features
 
         try:
@@ -460,7 +465,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0
 
     if args.command == "train-readout":
-        from agents.slots.readout_train import train_readout
+        from agents.readout.train import train_readout
 
         try:
             result = train_readout(args.slots_latents, args.state_latents, args.out,
@@ -489,9 +494,9 @@ def main(argv: list[str] | None = None) -> int:
         from agents.checkpoint import CheckpointError
         from agents.control.plan_quality import score_plans
         from agents.idm.train import load_idm
-        from agents.slotdit.latents import Latents
-        from agents.slotdit.train import load_predictor
-        from agents.slots.readout import load_readout_of
+        from agents.latents import Latents
+        from agents.readout.model import load_readout_of
+        from agents.slotdit.predictor import load_predictor
         from sandbox.atomic import write_text_atomic
 
         try:
@@ -519,8 +524,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.command == "eval-slots":
         import numpy as np
 
-        from agents.checkpoint import CheckpointError
-        from agents.control.checkpoints import check_framing
+        from agents.checkpoint import CheckpointError, check_framing
         from agents.slots.clips import EpisodeClips
         from agents.slots.scoring import score
         from agents.slots.train import load_model, validation_picture

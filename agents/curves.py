@@ -16,6 +16,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 
 from agents import checkpoint as ckpt  # noqa: E402
 from sandbox.atomic import atomic_path  # noqa: E402
+from sandbox.wilson import wilson_interval  # noqa: E402
 
 
 def read_log(path: str | Path) -> list[dict[str, float]]:
@@ -124,8 +125,6 @@ def plot_success(curves: dict[str, list[tuple[int, int, int]]], out: str | Path,
                  targets: dict[str, float] | None = None, title: str = "") -> Path:
     """Success rate (with 95% Wilson intervals) against the predictor's training steps, one
     line per agent; ``targets`` draws each agent's goal as a dashed line in its colour."""
-    from sandbox.wilson import wilson_interval
-
     fig, ax = plt.subplots(figsize=(10.0, 3.8), dpi=120)     # room for the legend beside it
     markers = ("o", "s", "^", "D")     # another marker each time the 10 default colours repeat
     for i, (label, points) in enumerate(curves.items()):

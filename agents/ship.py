@@ -16,23 +16,6 @@ from safetensors.torch import load_file, save_file
 
 from agents import checkpoint as ckpt
 from sandbox.atomic import atomic_path, write_text_atomic
-from sandbox.render import LEGACY_FRAMING
-
-
-def data_source(meta: dict[str, Any]) -> dict[str, Any]:
-    """The task, frame size and framing of the dataset a run trained on, from its
-    ``generate.json`` (the slot model's ``data``, or the latents' ``source``); empty when it is
-    not found."""
-    root = meta.get("data") or meta.get("latents", {}).get("source")
-    path = Path(root) / "generate.json" if root else None
-    if path is None or not path.is_file():
-        return {}
-    gen = json.loads(path.read_text())
-    gen.setdefault("framing", LEGACY_FRAMING)
-    return {"task": gen.get("task"), "image_size": gen.get("image_size"),
-            "framing": gen["framing"],
-            "dataset": {k: gen.get(k) for k in ("task", "split", "seed", "image_size", "framing",
-                                                 "agent")}}
 
 
 def ship(run: str | Path, dest: str | Path, commands: list[str], scores: dict[str, Any],
@@ -49,7 +32,7 @@ def ship(run: str | Path, dest: str | Path, commands: list[str], scores: dict[st
     with atomic_path(dest / ckpt.WEIGHTS) as tmp:
         save_file(state, str(tmp))
     write_text_atomic(dest / ckpt.CONFIG, json.dumps(meta, indent=2) + "\n")
-    source = data_source(meta)
+    source = ckpt.data_source(meta)
     manifest = {
         "kind": meta["kind"], "method": meta.get("method", meta["kind"]),
         "task": source.get("task"), "image_size": source.get("image_size"),

@@ -49,6 +49,7 @@ class Schedule:
 
 def _tensorboard(out: Path):
     try:
+        # tensorboard is an optional dependency
         from torch.utils.tensorboard import SummaryWriter
     except ImportError:       # tensorboard is optional; the CSV logs are always written
         return None

@@ -23,8 +23,9 @@ import torch
 
 from agents.control.slotdit_agent import plan_actions
 from agents.idm.train import load_idm
-from agents.slotdit.latents import Latents
-from agents.slotdit.train import TextCache, _windows, load_predictor
+from agents.latents import Latents
+from agents.slotdit.predictor import TextCache, load_predictor
+from agents.slotdit.train import _windows
 from sandbox.atomic import write_text_atomic
 
 LEVELS = (50, 100, 200, 300, 500)

@@ -22,8 +22,8 @@ from pathlib import Path
 import torch
 
 from agents.idm.train import load_idm
+from agents.latents import Latents
 from agents.slotdit.latent_norm import LatentNorm
-from agents.slotdit.latents import Latents
 from sandbox.atomic import write_text_atomic
 
 

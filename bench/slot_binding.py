@@ -30,14 +30,13 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
-from agents.slotdit.latents import ENCODINGS  # noqa: E402
 from agents.slots import metrics  # noqa: E402
+from agents.slots.encode import ENCODINGS  # noqa: E402
 from agents.slots.model import preprocess_labels  # noqa: E402
 from sandbox.atomic import write_text_atomic  # noqa: E402
 from sandbox.episode import EpisodeSpec  # noqa: E402
 from sandbox.evaluate import task_episode_seed  # noqa: E402
-from sandbox.registry import (agent_observation_framing, agent_observation_size,  # noqa: E402
-                              get_task, make_agent)
+from sandbox.registry import agent_observation_framing, agent_observation_size, get_task, make_agent  # noqa: E402
 
 TASK = "lt-block4-b2b"
 BINS = ((0, 10), (10, 50), (50, 100), (100, 10**9))   # step ranges the table reports

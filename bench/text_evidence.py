@@ -19,8 +19,8 @@ from pathlib import Path
 import torch
 
 from agents.control.plan_quality import instruction_preference
-from agents.slotdit.latents import Latents
-from agents.slotdit.train import load_predictor
+from agents.latents import Latents
+from agents.slotdit.predictor import load_predictor
 from sandbox.atomic import write_text_atomic
 
 

@@ -33,7 +33,7 @@ import torch
 
 from agents.device import describe, resolve
 from agents.idm.train import train_idm
-from agents.slotdit.latents import Latents
+from agents.latents import Latents
 from agents.slotdit.model import preset as dit_preset
 from agents.slotdit.train import TrainConfig, train_slotdit
 

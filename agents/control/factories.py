@@ -23,12 +23,12 @@ from pathlib import Path
 from typing import Any
 
 from agents.checkpoint import CheckpointError, weights_digest
-from agents.control.checkpoints import (framing, image_size, read_manifest, resolve,
+from agents.checkpoint import (framing, image_size, read_manifest, resolve,
                                         task_family)
 from agents.control.observers import (CLIPortStateObserver, ImageObserver, ReadoutObserver,
                                       StateObserver)
 from agents.control.slotdit_agent import ControlConfig, SlotDiTAgent
-from agents.slotdit import cliport_state
+from agents import cliport_state
 
 # CLIPort: the paper generates 70 frames, its videos' length of one pick-and-place; the
 # sandbox records 31-50 frames a pick-and-place (20 Hz of simulated time, median 40), so 50
@@ -70,14 +70,14 @@ def _idm(folder: Path):
 def _predictor(folder: Path, sampling_steps: int | None, guidance: str | None,
                schedule: str | None, device: str = "cpu"):
     from agents.device import resolve
-    from agents.slotdit.train import load_predictor
+    from agents.slotdit.predictor import load_predictor
 
     return load_predictor(folder, sampling_steps, guidance, schedule).to(resolve(device))
 
 
 @lru_cache(maxsize=8)
 def _readout(folder: Path):
-    from agents.slots.readout import load_readout
+    from agents.readout.model import load_readout
 
     return load_readout(folder)
 

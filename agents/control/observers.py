@@ -3,9 +3,9 @@
 ``ImageObserver`` runs the frozen stage-1 slot model on the camera frame, frame by frame with
 its transition (the previous slots are the state), exactly as ``encode-latents`` did on the
 training videos. ``StateObserver`` arranges the privileged object states as the state-slot
-representation of ``agents.slotdit.latents`` (one slot per object on the table, then the
+representation of ``agents.latents`` (one slot per object on the table, then the
 effector), in the order the dataset recorded them; ``CLIPortStateObserver`` as
-``agents.slotdit.cliport_state``'s (kind and colour, ordered by initial position).
+``agents.cliport_state``'s (kind and colour, ordered by initial position).
 ``ReadoutObserver`` gives the same state slots from the camera alone: the slot model's slots,
 read out to object states by a ``StateReadout``.
 """
@@ -17,8 +17,10 @@ from typing import Any, Protocol
 import numpy as np
 import torch
 
-from agents.slotdit import cliport_state
-from agents.slotdit.latents import ENCODINGS, state_frame_slots
+from agents import cliport_state
+from agents.readout.model import to_state_slots
+from agents.slots.encode import ENCODINGS
+from agents.state_slots import state_frame_slots
 
 
 class ObservationError(ValueError):
@@ -110,7 +112,7 @@ class CLIPortStateObserver:
         return obs["state"]
 
 
-# How the agent's observer finds a frame's slots: ``agents.slotdit.latents.ENCODINGS``
+# How the agent's observer finds a frame's slots: ``agents.latents.ENCODINGS``
 # (through the transition from the previous frame's, or afresh), or ``window``: afresh at the
 # frame ``encode_window - 1`` before, then through the transition up to the newest frame.
 OBSERVER_ENCODINGS = ENCODINGS + ("window",)
@@ -232,8 +234,6 @@ class ReadoutObserver:
         del self.image_history[state[1]:]
 
     def _read(self, slots: torch.Tensor) -> torch.Tensor:
-        from agents.slots.readout import to_state_slots
-
         self.image_history.append(slots)
         return to_state_slots(self.readout, slots, self.objects, self.num_slots)
 

@@ -29,8 +29,8 @@ import torch.nn.functional as F
 
 from agents.checkpoint import CheckpointError
 from agents.control.slotdit_agent import SELECT, pick_candidates, plan_actions
-from agents.slotdit.latents import Latents
-from agents.slots.readout import position_errors
+from agents.latents import Latents
+from agents.readout.model import position_errors
 
 
 def start_frames(lat: Latents, horizon: int, every: int,

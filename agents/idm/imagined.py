@@ -24,7 +24,9 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from agents.slotdit.latents import Latents
+from agents.device import resolve
+from agents.latents import Latents
+from agents.slotdit.predictor import load_predictor
 
 
 def plan_starts(lat: Latents, plans: int, horizon: int, seed: int) -> np.ndarray:
@@ -74,9 +76,6 @@ def imagine_file(latents: str | Path, predictor_dir: str | Path, out: str | Path
                  batch_size: int = 128, progress: bool = True,
                  device: str | torch.device = "cpu") -> Latents:
     """``imagine`` on a latents file, the plans sampled on ``device`` (agents.device)."""
-    from agents.device import resolve
-    from agents.slotdit.train import load_predictor
-
     lat = Latents.load(latents)
     predictor = load_predictor(predictor_dir, sampling_steps).to(resolve(device))
     source = predictor.spec.get("num_slots"), predictor.spec.get("slot_dim")

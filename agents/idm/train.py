@@ -31,7 +31,7 @@ import torch
 from agents import checkpoint as ckpt
 from agents import device as devices
 from agents.idm.model import IDMConfig, InverseDynamics
-from agents.slotdit.latents import Latents, latent_files
+from agents.latents import Latents, latent_files
 from agents.training_loop import Schedule, run_loop
 
 KIND = "idm"

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import cv2
 import numpy as np
 import torch
 
@@ -13,8 +14,6 @@ from agents.slots.pictures import write_png
 def prediction_strip(true: torch.Tensor, pred: torch.Tensor, path: str | Path,
                      title: str = "", every: int = 1, scale: int = 2) -> Path:
     """``true``/``pred`` (T, 3, H, W) in [0, 1] -> a two-row PNG (true on top)."""
-    import cv2
-
     def row(x: torch.Tensor) -> np.ndarray:
         imgs = (x[::every].clamp(0, 1).permute(0, 2, 3, 1).numpy() * 255).astype(np.uint8)
         return np.concatenate([np.pad(i, ((1, 1), (1, 1), (0, 0)), constant_values=255)

@@ -13,12 +13,13 @@ The diffusion runs on the latents mapped by ``agents.slotdit.latent_norm`` (``la
 in the training config): one scalar to unit variance (``scale``, the default) or PCA
 whitening (``whiten``), fitted on the training latents and stored in the checkpoint.
 
-With ``idm`` set (``--idm``), a frozen IDM reads the DiT's denoised slots and its actions are
-held to the dataset's, a term added with weight ``idm_weight``
-(``agents.slotdit.idm_consistency``; a departure from SlotDiT, recorded in the config).
-With ``readout`` set (``--readout``, image slots only), a frozen object-state readout reads the
-positions in the denoised and the true slots and holds them together, weight ``readout_weight``
-(``agents.slotdit.readout_consistency``; also a departure, recorded).
+Optional loss terms (``agents.slotdit.auxiliary``) are handed in by the caller: with ``idm``
+set in the training config (``--idm``), a frozen IDM reads the DiT's denoised slots and its
+actions are held to the dataset's, weight ``idm_weight`` (``agents.idm.consistency``); with
+``readout`` set (``--readout``, image slots only), a frozen object-state readout holds the
+positions in the denoised slots to those in the true ones, weight ``readout_weight``
+(``agents.readout.consistency``). Both are departures from SlotDiT, recorded in the config;
+the trainer refuses a config that names a term it was not given.
 """
 
 from __future__ import annotations
@@ -26,24 +27,27 @@ from __future__ import annotations
 import copy
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, Sequence
 
 import numpy as np
 import torch
+from scipy.optimize import linear_sum_assignment
 
 from agents import checkpoint as ckpt
 from agents import device as devices
 from agents.config import ConfigMixin
+from agents.latents import Latents, latent_files
+from agents.slotdit.auxiliary import AuxiliaryLoss, TrainingBatch
 from agents.slotdit.diffusion import Diffusion, DiffusionConfig
-from agents.slotdit.idm_consistency import IDMConsistency
 from agents.slotdit.latent_norm import LatentNorm
-from agents.slotdit.latents import Latents, latent_files
 from agents.slotdit.model import DiTConfig, SlotDiT, deepen_state
-from agents.slotdit.readout_consistency import ReadoutConsistency
-from agents.slotdit.text import TextEncoder, TextFeatures, make_text_encoder
+from agents.slotdit.pictures import prediction_strip
+from agents.slotdit.predictor import KIND, Predictor, TextCache, save_predictor
+from agents.slotdit.text import TextFeatures, make_text_encoder
+from agents.slots.metrics import psnr, ssim
+from agents.slots.train import load_model
 from agents.training_loop import Schedule, run_loop
 
-KIND = "slotdit"
 HORIZONS = (9, 19, 29)
 
 
@@ -62,12 +66,12 @@ class TrainConfig(ConfigMixin):
     latent_norm: str = "scale"       # "scale" or "whiten" (agents.slotdit.latent_norm)
     latent_gain: float = 1.0         # the map times this (an SNR shift by its square)
     # A frozen IDM checkpoint ("": none) whose actions on the DiT's denoised slots are held to
-    # the dataset's, times ``idm_weight`` (agents.slotdit.idm_consistency; not in SlotDiT)
+    # the dataset's, times ``idm_weight`` (agents.idm.consistency; not in SlotDiT)
     idm: str = ""
     idm_weight: float = 0.1
     # A frozen object-state readout ("": none) whose positions in the denoised slots are held
     # to its positions in the true ones (cm^2), times ``readout_weight``
-    # (agents.slotdit.readout_consistency; not in SlotDiT)
+    # (agents.readout.consistency; not in SlotDiT)
     readout: str = ""
     readout_weight: float = 0.001
     seed: int = 0
@@ -76,113 +80,6 @@ class TrainConfig(ConfigMixin):
         for key in ("idm_weight", "readout_weight"):
             if not getattr(self, key) >= 0:
                 raise ValueError(f"{key} must be >= 0, got {getattr(self, key)}")
-
-
-class TextCache:
-    """Token states of every instruction, computed once by a frozen text encoder."""
-
-    def __init__(self, encoder: TextEncoder, instructions: list[str]) -> None:
-        if encoder.trainable:
-            raise ValueError("TextCache needs a frozen text encoder (minilm or t5)")
-        self.encoder = encoder
-        unique = sorted(set(instructions))
-        self.index = {t: i for i, t in enumerate(unique)}
-        tokens, masks = [], []
-        for i in range(0, len(unique), 64):
-            tok, mask = encoder(unique[i:i + 64])
-            tokens.append(tok)
-            masks.append(mask)
-        self.tokens = torch.cat(tokens) if tokens else torch.zeros(0)
-        self.masks = torch.cat(masks) if masks else torch.zeros(0, dtype=torch.bool)
-
-    def __call__(self, texts: list[str]) -> tuple[torch.Tensor, torch.Tensor]:
-        missing = [t for t in texts if t not in self.index]
-        if missing:
-            tok, mask = self.encoder(missing)
-            return self._merge(texts, dict(zip(missing, zip(tok, mask))))
-        idx = torch.tensor([self.index[t] for t in texts])
-        return self.tokens[idx], self.masks[idx]
-
-    def _merge(self, texts, extra):
-        rows = [extra[t] if t in extra else (self.tokens[self.index[t]], self.masks[self.index[t]])
-                for t in texts]
-        return torch.stack([r[0] for r in rows]), torch.stack([r[1] for r in rows])
-
-
-@dataclass
-class Predictor:
-    """A trained SlotDiT with what it needs to sample: diffusion, text, latent map."""
-
-    net: SlotDiT
-    diffusion: Diffusion
-    text: TextEncoder
-    norm: LatentNorm
-    spec: dict[str, Any]
-
-    @property
-    def device(self) -> torch.device:
-        return next(self.net.parameters()).device
-
-    def to(self, device: torch.device | str) -> "Predictor":
-        """The network and the latent map moved to ``device`` (sampling runs there)."""
-        self.net.to(device)
-        self.norm = self.norm.to(device)
-        return self
-
-    @torch.no_grad()
-    def rollout(self, context: torch.Tensor, horizon: int, instructions: list[str],
-                guidance_scale: float | None = None, generator: torch.Generator | None = None,
-                text_cache: TextCache | None = None) -> torch.Tensor:
-        """Context latents (B, C, S, D) -> generated latents (B, horizon, S, D), sampled on
-        the network's device and returned on the context's."""
-        dev = self.device
-        tok, mask = (text_cache or self.text)(instructions)
-        out = self.diffusion.rollout(self.net, self.norm.encode(context.to(dev)), horizon,
-                                     tok.to(dev), mask.to(dev), guidance_scale, generator)
-        return self.norm.decode(out).to(context.device)
-
-    @torch.no_grad()
-    def text_evidence(self, context: torch.Tensor, futures: torch.Tensor,
-                      instructions: list[str],
-                      generator: torch.Generator | None = None) -> torch.Tensor:
-        """Observed latents (B, C, S, D) and planned ones (B, H, S, D) -> (B,): how much better
-        each instruction explains the plan's first window than the null caption does
-        (``Diffusion.text_evidence``), on the CPU."""
-        dev = self.device
-        x = torch.cat([context, futures], 1)[:, : self.diffusion.cfg.window]
-        observed = (torch.arange(x.shape[1]) < context.shape[1]).expand(x.shape[:2])
-        tok, mask = self.text(instructions)
-        return self.diffusion.text_evidence(self.net, self.norm.encode(x.to(dev)),
-                                            observed.to(dev), tok.to(dev), mask.to(dev),
-                                            generator=generator).cpu()
-
-
-def save_predictor(folder: Path, net: SlotDiT, dcfg: DiffusionConfig, text: TextEncoder,
-                   norm: LatentNorm, spec: dict[str, Any], **facts: Any) -> None:
-    ckpt.save_weights(folder, net)
-    ckpt.save_config(folder, KIND, asdict(net.cfg), diffusion=asdict(dcfg), text=text.config(),
-                     latent_norm=norm.to_dict(), latents=spec, **facts)
-
-
-def load_predictor(folder: str | Path, sampling_steps: int | None = None,
-                   guidance: str | None = None, schedule: str | None = None) -> Predictor:
-    """The SlotDiT predictor saved in ``folder``; the sampler's DDIM steps, guidance and
-    schedule (None: the checkpoint's) may be overridden."""
-    meta = ckpt.read_config(folder, KIND)
-    with ckpt.config_errors(folder, "SlotDiT"):
-        cfg = DiTConfig.from_dict(meta["config"])
-        dcfg = DiffusionConfig(**meta["diffusion"])
-        text = make_text_encoder(**meta["text"])
-        norm = LatentNorm.from_config(meta, cfg.slot_dim)
-    if sampling_steps is not None:
-        dcfg = replace(dcfg, sampling_steps=sampling_steps)
-    if guidance is not None:
-        dcfg = replace(dcfg, guidance=guidance)
-    if schedule is not None:
-        dcfg = replace(dcfg, schedule=schedule)
-    net = SlotDiT(cfg)
-    ckpt.load_weights(folder, net)
-    return Predictor(net.eval(), Diffusion(dcfg), text, norm, meta.get("latents", {}))
 
 
 def lr_at(t: TrainConfig, step: int) -> float:
@@ -201,8 +98,6 @@ def _windows(lat: Latents, window: int) -> np.ndarray:
 
 def matched_mse(pred: torch.Tensor, true: torch.Tensor) -> float:
     """Mean over frames of the MSE between slot sets (T, S, D) under the best slot matching."""
-    from scipy.optimize import linear_sum_assignment
-
     errs = []
     for p, t in zip(pred, true):
         cost = ((p[:, None] - t[None]) ** 2).mean(-1).numpy()
@@ -218,8 +113,6 @@ def validate(pred: Predictor, lat: Latents, episodes: list[int], seed: int,
     """Rollout slot MSE at each horizon (episodes long enough for it), against repeating the
     context frame, and, with a slot model,
     PSNR / SSIM of decoded predictions against decoded true slots."""
-    from agents.slots.metrics import psnr, ssim
-
     out: dict[str, float] = {}
     longest = max(lat.length(e) - 1 for e in episodes)
     horizon = min(max(HORIZONS), longest)
@@ -259,10 +152,116 @@ def validate(pred: Predictor, lat: Latents, episodes: list[int], seed: int,
     if psnrs:
         out["psnr"], out["ssim"] = float(np.mean(psnrs)), float(np.mean(ssims))
     if frames_out is not None and first_pair is not None:
-        from agents.slotdit.pictures import prediction_strip
-
         prediction_strip(first_pair[0], first_pair[1], frames_out, title)
     return out
+
+
+def check_auxiliary(tcfg: TrainConfig, auxiliary: Sequence[AuxiliaryLoss]) -> None:
+    """The terms given must be those the config names (it is the run's record of them)."""
+    want = sorted(name for name, on in (("idm_loss", tcfg.idm and tcfg.idm_weight > 0),
+                                        ("readout_loss", tcfg.readout and tcfg.readout_weight > 0))
+                  if on)
+    got = sorted(term.name for term in auxiliary)
+    if got != want:
+        raise ValueError(f"the training config names the loss terms {want}, the trainer was given "
+                         f"{got}; pass auxiliary=IDMConsistency.from_config(tcfg) + "
+                         f"ReadoutConsistency.from_config(tcfg)")
+
+
+def read_latents(files: list[str | Path]) -> Latents:
+    """The training latents: one file, or several of one slot model concatenated."""
+    parts = [Latents.load(f) for f in files]
+    if len({(p.spec.get("representation"), p.spec.get("slot_checkpoint")) for p in parts}) > 1:
+        raise ValueError(f"the latents files {[str(f) for f in files]} come from different "
+                         f"representations or slot models")
+    return parts[0] if len(parts) == 1 else Latents.concat(parts)
+
+
+def text_encoder(tcfg: TrainConfig, text_features: str | Path | None):
+    """The config's frozen text encoder, or its outputs read from ``text_features``."""
+    if text_features is None:
+        return make_text_encoder(tcfg.text_encoder)
+    text = TextFeatures(text_features)
+    if text.kind != tcfg.text_encoder:
+        raise ValueError(f"the text features {text_features} are of a {text.kind!r} "
+                         f"encoder; this run's text_encoder is {tcfg.text_encoder!r}")
+    return text
+
+
+def check_resume(out: Path, cfg: DiTConfig, tcfg: TrainConfig, init_fact: Any) -> None:
+    """Refuse to resume a run in ``out`` begun with another config or init."""
+    if not (out / ckpt.CONFIG).exists():
+        return
+    meta = ckpt.read_config(out, KIND)
+    # fields added since a run began take their defaults
+    theirs = asdict(TrainConfig()) | meta.get("train", {}) | {"steps": tcfg.steps}
+    if meta["config"] != asdict(cfg) or theirs != asdict(tcfg):
+        raise ValueError(f"{out} holds a SlotDiT run with another config; use a new --out")
+    if meta.get("init") != init_fact:
+        raise ValueError(f"{out} holds a SlotDiT run started from {meta.get('init')}, not "
+                         f"from {init_fact}; use a new --out")
+
+
+def train_and_validation(lat: Latents, val_latents: str | Path | None, tcfg: TrainConfig
+                         ) -> tuple[Latents, Latents, int]:
+    """(train, validation, validation episodes used): ``val_latents``, or the last 10% of the
+    episodes held out."""
+    if val_latents is not None:
+        val = Latents.load(val_latents)
+        if tuple(val.slots.shape[1:]) != tuple(lat.slots.shape[1:]):
+            raise ValueError(f"validation latents are {tuple(val.slots.shape[1:])}, training "
+                             f"latents {tuple(lat.slots.shape[1:])}")
+        return lat, val, min(tcfg.val_episodes, val.num_episodes)
+    n_val = min(tcfg.val_episodes, max(1, lat.num_episodes // 10))
+    return (lat.split(list(range(lat.num_episodes - n_val))),
+            lat.split(list(range(lat.num_episodes - n_val, lat.num_episodes))), n_val)
+
+
+def latent_map(init_meta: dict[str, Any] | None, tcfg: TrainConfig, slots: torch.Tensor
+               ) -> LatentNorm:
+    """The init's latent map where it is of the config's kind (and the gain is 1), else one
+    fitted on the training slots."""
+    if init_meta is not None and tcfg.latent_gain == 1.0:
+        theirs = LatentNorm.from_config(init_meta, slots.shape[-1])
+        if theirs.kind == tcfg.latent_norm:
+            return theirs
+    return LatentNorm.fit(slots, tcfg.latent_norm, tcfg.latent_gain)
+
+
+def networks(cfg: DiTConfig, seed: int, init: str | Path | None, init_depth: int | None,
+             dev: torch.device) -> tuple[SlotDiT, SlotDiT]:
+    """The trained network and its EMA copy, seeded, started from ``init``'s EMA weights
+    where given (laid out deeper where the run is deeper)."""
+    torch.manual_seed(seed)
+    net = SlotDiT(cfg)
+    if init is not None:
+        ckpt.load_weights(init, net, adapt=None if init_depth == cfg.depth else
+                          lambda st: deepen_state(st, init_depth, cfg.depth))
+    net.to(dev)
+    return net, copy.deepcopy(net).requires_grad_(False)
+
+
+def resume(out: Path, net: SlotDiT, ema: SlotDiT, opt: torch.optim.Optimizer
+           ) -> tuple[int, float]:
+    """Load ``out``'s train state into the networks and optimiser: (step, wall seconds)."""
+    state = ckpt.load_train_state(out)
+    if state is None:
+        return 0, 0.0
+    net.load_state_dict(state["net"])
+    ema.load_state_dict(state["ema"])
+    opt.load_state_dict(state["optimizer"])
+    return int(state["step"]), float(state["wall_s"])
+
+
+def read_init(init: str | Path | None, cfg: DiTConfig, spec: dict[str, Any]
+              ) -> tuple[int | None, dict[str, Any] | None, dict[str, Any] | None]:
+    """A fine-tune's init: its depth, its config (checked against this run's architecture and
+    latents) and what the run records of it; all None without an init."""
+    if init is None:
+        return None, None, None
+    depth = _init_depth(init, cfg)
+    meta = ckpt.read_init(init, KIND, asdict(cfg.with_(depth=depth)), spec)
+    return depth, meta, ckpt.init_fact(init, meta)
 
 
 def _init_depth(init: str | Path, cfg: DiTConfig) -> int:
@@ -275,6 +274,57 @@ def _init_depth(init: str | Path, cfg: DiTConfig) -> int:
     return depth
 
 
+@dataclass
+class Stepper:
+    """One optimiser step on a batch of windows drawn for ``step`` (seeded by the step, so a
+    resumed run draws what an uninterrupted one would), then the EMA update."""
+
+    net: SlotDiT
+    ema: SlotDiT
+    opt: torch.optim.Optimizer
+    diffusion: Diffusion
+    norm: LatentNorm
+    cache: TextCache
+    train: Latents
+    windows: np.ndarray
+    offsets: torch.Tensor
+    tcfg: TrainConfig
+    auxiliary: tuple[AuxiliaryLoss, ...]
+    dev: torch.device
+
+    def __call__(self, step: int) -> dict[str, float]:
+        tcfg, train, dev = self.tcfg, self.train, self.dev
+        rng = np.random.default_rng([tcfg.seed, step])
+        pick = self.windows[rng.integers(0, len(self.windows), tcfg.batch_size)]
+        starts = train.offsets[torch.as_tensor(pick[:, 0])] + torch.as_tensor(pick[:, 1])
+        frames = starts[:, None] + self.offsets                              # (B, T)
+        x0 = self.norm.encode(train.slots[frames].to(dev))
+        tok, mask = self.cache([train.instructions[e] for e, _ in pick])
+        tok, mask = tok.to(dev), mask.to(dev)
+        null = torch.from_numpy(rng.random(tcfg.batch_size) < tcfg.text_dropout).to(dev)
+        gen = torch.Generator().manual_seed(tcfg.seed * 1_000_003 + step)
+        lr = lr_at(tcfg, step)
+        for g in self.opt.param_groups:
+            g["lr"] = lr
+        loss, x0_pred, k = self.diffusion.loss_terms(self.net, x0, tok, mask, null, gen)
+        total, logs = loss, {}
+        if self.auxiliary:             # the action between frames a and a + 1 is row a's
+            batch = TrainingBatch(x0_pred, x0, k, train.actions[frames[:, :-1]].to(dev))
+            for term in self.auxiliary:
+                value = term(batch)
+                total = total + term.weight * value
+                logs[term.name] = float(value.detach())
+        self.opt.zero_grad(set_to_none=True)
+        total.backward()
+        torch.nn.utils.clip_grad_norm_(self.net.parameters(), tcfg.grad_clip)
+        self.opt.step()
+        with torch.no_grad():
+            decay = min(tcfg.ema_decay, (1 + step) / (10 + step))
+            for pe, pn in zip(self.ema.parameters(), self.net.parameters()):
+                pe.lerp_(pn, 1 - decay)
+        return {"lr": lr, "loss": float(loss.detach()), **logs}
+
+
 def train_slotdit(latents: str | Path | list[str | Path], out: str | Path, cfg: DiTConfig,
                   dcfg: DiffusionConfig = DiffusionConfig(), tcfg: TrainConfig = TrainConfig(),
                   slot_checkpoint: str | Path | None = None,
@@ -282,7 +332,8 @@ def train_slotdit(latents: str | Path | list[str | Path], out: str | Path, cfg: 
                   ckpt_every: int = 500, log_every: int = 10, progress: bool = True,
                   max_minutes: float | None = None, init: str | Path | None = None,
                   device: str | torch.device = "cpu",
-                  text_features: str | Path | None = None) -> dict[str, Any]:
+                  text_features: str | Path | None = None,
+                  auxiliary: Sequence[AuxiliaryLoss] = ()) -> dict[str, Any]:
     """Train (or resume, from ``out``'s train state) a SlotDiT on cached latents. ``init``
     fine-tunes: a SlotDiT checkpoint of the same architecture (or of a depth that divides
     this run's: its blocks repeated with closed gates, ``deepen_state``) and latents whose
@@ -293,94 +344,38 @@ def train_slotdit(latents: str | Path | list[str | Path], out: str | Path, cfg: 
     that start after a random prefix), whose windows are drawn together. ``device``
     (``agents.device``): where the networks run; the latents stay on the CPU and each batch
     is moved there. ``text_features`` (``encode-text``): the text encoder's outputs read from
-    that file, for a machine where the encoder is not installed."""
+    that file, for a machine where the encoder is not installed. ``auxiliary``: the loss terms
+    the config names (``IDMConsistency.from_config(tcfg)`` + ``ReadoutConsistency...``)."""
     dev = devices.resolve(device)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     files = latent_files(latents)
-    parts = [Latents.load(f) for f in files]
-    if len({(p.spec.get("representation"), p.spec.get("slot_checkpoint")) for p in parts}) > 1:
-        raise ValueError(f"the latents files {[str(f) for f in files]} come from different "
-                         f"representations or slot models")
-    lat = parts[0] if len(parts) == 1 else Latents.concat(parts)
-    del parts                          # the concatenation is a copy: keep one in memory
+    lat = read_latents(files)
     s, d = lat.slots.shape[1:]
     if (s, d) != (cfg.num_slots, cfg.slot_dim):
         cfg = cfg.with_(num_slots=s, slot_dim=d)           # the latents decide the token shape
     if dcfg.window != cfg.window:
         raise ValueError(f"the diffusion window ({dcfg.window}) and the DiT window "
                          f"({cfg.window}) differ")
-    if text_features is None:
-        text = make_text_encoder(tcfg.text_encoder)
-    else:
-        text = TextFeatures(text_features)
-        if text.kind != tcfg.text_encoder:
-            raise ValueError(f"the text features {text_features} are of a {text.kind!r} "
-                             f"encoder; this run's text_encoder is {tcfg.text_encoder!r}")
+    text = text_encoder(tcfg, text_features)
     cfg = cfg.with_(text_dim=text.dim, text_tokens=text.max_tokens)
-    init_depth = None if init is None else _init_depth(init, cfg)
-    init_meta = None if init is None else ckpt.read_init(
-        init, KIND, asdict(cfg.with_(depth=init_depth)), lat.spec)
-    init_fact = None if init is None else ckpt.init_fact(init, init_meta)
-    if (out / ckpt.CONFIG).exists():
-        meta = ckpt.read_config(out, KIND)
-        # fields added since a run began take their defaults
-        theirs = asdict(TrainConfig()) | meta.get("train", {}) | {"steps": tcfg.steps}
-        if meta["config"] != asdict(cfg) or theirs != asdict(tcfg):
-            raise ValueError(f"{out} holds a SlotDiT run with another config; use a new --out")
-        if meta.get("init") != init_fact:
-            raise ValueError(f"{out} holds a SlotDiT run started from {meta.get('init')}, not "
-                             f"from {init_fact}; use a new --out")
-    if val_latents is not None:
-        train, val = lat, Latents.load(val_latents)
-        if tuple(val.slots.shape[1:]) != (s, d):
-            raise ValueError(f"validation latents are {tuple(val.slots.shape[1:])}, training "
-                             f"latents {(s, d)}")
-        n_val = min(tcfg.val_episodes, val.num_episodes)
-    else:                                   # hold out the last 10% of the episodes
-        n_val = min(tcfg.val_episodes, max(1, lat.num_episodes // 10))
-        train = lat.split(list(range(lat.num_episodes - n_val)))
-        val = lat.split(list(range(lat.num_episodes - n_val, lat.num_episodes)))
+    init_depth, init_meta, init_fact = read_init(init, cfg, lat.spec)
+    check_resume(out, cfg, tcfg, init_fact)
+    train, val, n_val = train_and_validation(lat, val_latents, tcfg)
     # the longest validation episodes, so that the long horizons have samples
     val_eps = sorted(sorted(range(val.num_episodes), key=val.length)[-n_val:])
     windows = _windows(train, cfg.window)
-    norm = None
-    if init_meta is not None and tcfg.latent_gain == 1.0:    # the init's map, if of this kind
-        theirs = LatentNorm.from_config(init_meta, d)
-        norm = theirs if theirs.kind == tcfg.latent_norm else None
-    if norm is None:                           # fitted only where the init's is not taken
-        norm = LatentNorm.fit(train.slots, tcfg.latent_norm, tcfg.latent_gain)
-    norm = norm.to(dev)
+    norm = latent_map(init_meta, tcfg, train.slots).to(dev)
     cache = TextCache(text, train.instructions + val.instructions)
-    torch.manual_seed(tcfg.seed)
-    net = SlotDiT(cfg)
-    if init is not None:
-        # the init's EMA weights start both copies (laid out deeper where the run is deeper)
-        ckpt.load_weights(init, net, adapt=None if init_depth == cfg.depth else
-                          lambda st: deepen_state(st, init_depth, cfg.depth))
-    net.to(dev)
-    ema = copy.deepcopy(net).requires_grad_(False)
+    net, ema = networks(cfg, tcfg.seed, init, init_depth, dev)
     diffusion = Diffusion(dcfg)
-    consistency = None
-    if tcfg.idm and tcfg.idm_weight > 0:
-        consistency = IDMConsistency.load(tcfg.idm, lat.spec, int(lat.actions.shape[1]), norm,
-                                          diffusion).to(dev)
-    readout_term = None
-    if tcfg.readout and tcfg.readout_weight > 0:
-        readout_term = ReadoutConsistency.load(tcfg.readout, lat.spec, norm, diffusion).to(dev)
+    check_auxiliary(tcfg, auxiliary)
+    for term in auxiliary:
+        term.bind(lat.spec, int(lat.actions.shape[1]), norm, diffusion, dev)
     opt = torch.optim.AdamW(net.parameters(), lr=tcfg.lr, weight_decay=0.0)
-    step, wall = 0, 0.0
-    state = ckpt.load_train_state(out)
-    if state is not None:
-        net.load_state_dict(state["net"])
-        ema.load_state_dict(state["ema"])
-        opt.load_state_dict(state["optimizer"])
-        step, wall = int(state["step"]), float(state["wall_s"])
-    slot_model = None
-    if slot_checkpoint is not None and lat.spec.get("representation") == "slots":
-        from agents.slots.train import load_model
-
-        slot_model = load_model(slot_checkpoint)
+    step, wall = resume(out, net, ema, opt)
+    slot_model = (load_model(slot_checkpoint) if slot_checkpoint is not None
+                  and lat.spec.get("representation") == "slots" else None)
     facts = {"latents_file": ", ".join(str(f) for f in files),
              "val_latents_file": str(val_latents or "held out"),
              "train_episodes": train.num_episodes,
@@ -390,41 +385,8 @@ def train_slotdit(latents: str | Path | list[str | Path], out: str | Path, cfg: 
     val_pred = Predictor(ema, Diffusion(replace(dcfg, sampling_steps=tcfg.val_sampling_steps)),
                          text, norm, lat.spec)
     horizons = [f"{m}_{h}" for h in HORIZONS for m in ("mse", "n")]
-    offsets = torch.arange(cfg.window)
-
-    def train_step(step: int) -> dict[str, float]:
-        rng = np.random.default_rng([tcfg.seed, step])
-        pick = windows[rng.integers(0, len(windows), tcfg.batch_size)]
-        starts = train.offsets[torch.as_tensor(pick[:, 0])] + torch.as_tensor(pick[:, 1])
-        frames = starts[:, None] + offsets                                   # (B, T)
-        x0 = norm.encode(train.slots[frames].to(dev))
-        tok, mask = cache([train.instructions[e] for e, _ in pick])
-        tok, mask = tok.to(dev), mask.to(dev)
-        null = torch.from_numpy(rng.random(tcfg.batch_size) < tcfg.text_dropout).to(dev)
-        gen = torch.Generator().manual_seed(tcfg.seed * 1_000_003 + step)
-        lr = lr_at(tcfg, step)
-        for g in opt.param_groups:
-            g["lr"] = lr
-        loss, x0_pred, k = diffusion.loss_terms(net, x0, tok, mask, null, gen)
-        total, logs = loss, {}
-        if consistency is not None:        # the action between frames a and a + 1 is row a's
-            acts = train.actions[frames[:, :-1]].to(dev)
-            idm_loss = consistency.loss(x0_pred, k, acts)
-            total = total + tcfg.idm_weight * idm_loss
-            logs["idm_loss"] = float(idm_loss.detach())
-        if readout_term is not None:
-            readout_loss = readout_term.loss(x0_pred, x0, k)
-            total = total + tcfg.readout_weight * readout_loss
-            logs["readout_loss"] = float(readout_loss.detach())
-        opt.zero_grad(set_to_none=True)
-        total.backward()
-        torch.nn.utils.clip_grad_norm_(net.parameters(), tcfg.grad_clip)
-        opt.step()
-        with torch.no_grad():
-            decay = min(tcfg.ema_decay, (1 + step) / (10 + step))
-            for pe, pn in zip(ema.parameters(), net.parameters()):
-                pe.lerp_(pn, 1 - decay)
-        return {"lr": lr, "loss": float(loss.detach()), **logs}
+    train_step = Stepper(net, ema, opt, diffusion, norm, cache, train, windows,
+                         torch.arange(cfg.window), tcfg, tuple(auxiliary), dev)
 
     def do_validate(step: int) -> dict[str, Any]:
         ema.eval()
@@ -442,8 +404,7 @@ def train_slotdit(latents: str | Path | list[str | Path], out: str | Path, cfg: 
     return run_loop(out, "train-slotdit",
                     Schedule(tcfg.steps, val_every, ckpt_every, log_every, max_minutes),
                     train_step, do_validate, checkpoint, start=(step, wall),
-                    train_fields=["lr", "loss"] + (["idm_loss"] if consistency else [])
-                    + (["readout_loss"] if readout_term else []),
+                    train_fields=["lr", "loss"] + [term.name for term in auxiliary],
                     val_fields=["mse", "mse_matched", "mse_static", *horizons, "psnr", "ssim"],
                     describe=lambda r: ", ".join(f"{k} {v:.4f}" for k, v in r.items()
                                                  if k.startswith(("mse", "psnr"))),

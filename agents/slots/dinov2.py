@@ -22,6 +22,7 @@ def load_dinov2(path: str | Path | None) -> nn.Module:
             f"no DINOv2 weights at {folder}: expected config.json and model.safetensors from "
             f"transformers' save_pretrained (e.g. facebook/dinov2-base, copied here; nothing is "
             f"downloaded at run time)")
+    # transformers takes seconds to import: only for the optional DINOv2 backbone
     from transformers import Dinov2Model
 
     return Dinov2Model.from_pretrained(str(folder), local_files_only=True)

@@ -23,6 +23,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from agents.slots.config import SlotConfig
+from agents.slots.mask_loss import mask_supervision_loss
 
 
 # -- input ------------------------------------------------------------------------------------
@@ -97,6 +98,7 @@ class DINOv2Encoder(nn.Module):
     def __init__(self, cfg: SlotConfig, backbone: nn.Module | None = None) -> None:
         super().__init__()
         if backbone is None:
+            # the optional DINOv2 backbone pulls in transformers (seconds to import)
             from agents.slots.dinov2 import load_dinov2
 
             backbone = load_dinov2(cfg.dinov2_path)
@@ -436,8 +438,6 @@ class SlotModel(nn.Module):
         """Loss on a clip of uint8 frames (B, T, 3, H, W); ``labels`` (B, T, H, W) ground-truth
         object labels are used only with ``mask_supervision`` (never by ``encode``). With
         ``preprocessed`` both are already at the model's input size."""
-        from agents.slots.mask_loss import mask_supervision_loss
-
         cfg = self.cfg
         b, t = frames.shape[:2]
         target = self.prepare(frames.flatten(0, 1), preprocessed).unflatten(0, (b, t))

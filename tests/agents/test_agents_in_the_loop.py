@@ -11,17 +11,17 @@ import numpy as np
 import pytest
 import torch
 
-from agents.checkpoint import CheckpointError
-from agents.control.checkpoints import ENV_VAR, INDEX, resolve
+from agents.checkpoint import ENV_VAR, INDEX, CheckpointError, resolve
 from agents.idm.model import IDMConfig
 from agents.idm.train import train_idm
+from agents.readout.train import train_readout
 from agents.ship import ship
 from agents.slotdit.diffusion import DiffusionConfig
-from agents.slotdit.latents import encode_slots, state_slots
 from agents.slotdit.model import DiTConfig
 from agents.slotdit.train import TrainConfig, train_slotdit
-from agents.slots.readout_train import train_readout
+from agents.slots.encode import encode_slots
 from agents.slots.train import load_model, train_slots
+from agents.state_slots import state_slots
 from sandbox import cli
 from sandbox.evaluate import task_episode_seed
 from sandbox.registry import get_task, make_agent
@@ -246,7 +246,7 @@ def test_a_suite_reports_cells_it_cannot_run(checkpoints, tmp_path, monkeypatch)
     table = (tmp_path / "suite" / "results.md").read_text()
     assert "| cliport-seen | 0 | — | not run:" in table and "paper" in table
     # a cell run with checkpoints trained on another task is marked zero-shot, its own is not
-    assert f"| lt-block4-b2R \\* | 1 |" in table and f"| {TASK} | 1 |" in table
+    assert "| lt-block4-b2R \\* | 1 |" in table and f"| {TASK} | 1 |" in table
     assert f"\\* zero-shot: the agent's checkpoints were trained on {TASK}" in table
 
 

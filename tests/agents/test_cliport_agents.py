@@ -10,16 +10,16 @@ import numpy as np
 import pytest
 import torch
 
-from agents.control.checkpoints import ENV_VAR, INDEX
+from agents import cliport_state
+from agents.checkpoint import ENV_VAR, INDEX
 from agents.control.observers import CLIPortStateObserver
 from agents.idm.model import IDMConfig
 from agents.idm.train import train_idm
 from agents.ship import ship
-from agents.slotdit import cliport_state
 from agents.slotdit.diffusion import DiffusionConfig
-from agents.slotdit.latents import state_slots
 from agents.slotdit.model import DiTConfig
 from agents.slotdit.train import TrainConfig, train_slotdit
+from agents.state_slots import state_slots
 from sandbox import cli
 from sandbox.dataset.reader import SandboxDataset
 from sandbox.registry import get_task
@@ -166,7 +166,7 @@ def test_checkpoints_trained_on_another_split_of_the_task_are_not_zero_shot():
 
 def test_encode_latents_strides_and_rests_through_the_cli(cliport_dataset, tmp_path):
     from agents.__main__ import main
-    from agents.slotdit.latents import Latents
+    from agents.latents import Latents
 
     out = tmp_path / "s6r9.safetensors"
     assert main(["encode-latents", "--data", str(cliport_dataset), "--state", "--frame-stride",
@@ -187,7 +187,7 @@ def test_the_open_loop_agent_refuses_an_idm_that_reads_another_reach(cliport_dat
     generated sets times the predictor's frame stride (4 here)."""
     from agents.control.slotdit_agent import ControlConfig, SlotDiTAgent
     from agents.idm.train import load_idm
-    from agents.slotdit.train import load_predictor
+    from agents.slotdit.predictor import load_predictor
 
     full = state_slots(cliport_dataset, progress=False).save(tmp_path / "state.safetensors")
     train_idm(full, tmp_path / "idm8", IDMConfig(width=32, depth=1, heads=2, mlp=64), steps=2,

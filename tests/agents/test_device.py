@@ -13,10 +13,12 @@ import torch
 
 from agents.device import resolve
 from agents.idm.train import train_idm
+from agents.latents import Latents
 from agents.slotdit.diffusion import DiffusionConfig
-from agents.slotdit.latents import Latents, state_slots
 from agents.slotdit.model import DiTConfig
-from agents.slotdit.train import TrainConfig, load_predictor, train_slotdit
+from agents.slotdit.predictor import load_predictor
+from agents.slotdit.train import TrainConfig, train_slotdit
+from agents.state_slots import state_slots
 
 TINY = DiTConfig(preset="tiny", hidden=32, depth=1, heads=2, window=4)
 DIFF = DiffusionConfig(window=4, history=2)
@@ -96,7 +98,7 @@ def test_idm_on_the_gpu_takes_the_cpus_steps(lt_dataset, tmp_path):
 @cuda
 def test_slot_model_on_the_gpu_trains_and_encodes_as_on_the_cpu(lt_dataset, tiny_slots,
                                                                 tmp_path):
-    from agents.slotdit.latents import encode_slots
+    from agents.slots.encode import encode_slots
     from agents.slots.train import load_model, train_slots
 
     cfg = tiny_slots.with_(total_steps=3, centre_loss_weight=1.0, decoder_pos="relative")

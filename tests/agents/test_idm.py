@@ -11,7 +11,8 @@ import torch
 from agents.checkpoint import CheckpointError
 from agents.idm.model import IDMConfig, InverseDynamics
 from agents.idm.train import evaluate, load_idm, train_idm, transitions
-from agents.slotdit.latents import Latents, state_slots
+from agents.latents import Latents
+from agents.state_slots import state_slots
 
 
 def test_shapes_equivariance_and_units():

@@ -8,14 +8,15 @@ import pytest
 import torch
 
 from agents.checkpoint import CheckpointError
+from agents.idm.consistency import IDMConsistency
 from agents.idm.model import IDMConfig
 from agents.idm.train import train_idm
+from agents.latents import Latents
 from agents.slotdit.diffusion import Diffusion, DiffusionConfig
-from agents.slotdit.idm_consistency import IDMConsistency
 from agents.slotdit.latent_norm import LatentNorm
-from agents.slotdit.latents import Latents, state_slots
 from agents.slotdit.model import DiTConfig
 from agents.slotdit.train import TrainConfig, train_slotdit
+from agents.state_slots import state_slots
 
 TINY = DiTConfig(preset="tiny", hidden=32, depth=1, heads=2, window=4)
 DIFF = DiffusionConfig(window=4, history=2)
@@ -68,7 +69,8 @@ def test_training_with_an_idm_logs_the_term_and_refuses_an_idm_of_other_latents(
     lat_path, idm = state_idm
     tcfg = TrainConfig(steps=3, batch_size=4, val_episodes=2, val_sampling_steps=2,
                        warmup_steps=1, idm=str(idm), idm_weight=0.5)
-    train_slotdit(lat_path, tmp_path / "run", TINY, DIFF, tcfg, log_every=1, progress=False)
+    train_slotdit(lat_path, tmp_path / "run", TINY, DIFF, tcfg, log_every=1, progress=False,
+                  auxiliary=IDMConsistency.from_config(tcfg))
     with open(tmp_path / "run" / "train.csv") as f:
         rows = list(csv.DictReader(f))
     assert len(rows) == 3 and all(float(r["idm_loss"]) >= 0 for r in rows)
@@ -79,7 +81,8 @@ def test_training_with_an_idm_logs_the_term_and_refuses_an_idm_of_other_latents(
     other_path = other.save(tmp_path / "other.safetensors")
     with pytest.raises(CheckpointError, match="representation 'state'; the DiT's latents "
                                               "have 'slots'"):
-        train_slotdit(other_path, tmp_path / "bad", TINY, DIFF, tcfg, progress=False)
+        train_slotdit(other_path, tmp_path / "bad", TINY, DIFF, tcfg, progress=False,
+                      auxiliary=IDMConsistency.from_config(tcfg))
     with pytest.raises(ValueError, match="idm_weight must be >= 0"):
         TrainConfig(idm_weight=-1.0)
 

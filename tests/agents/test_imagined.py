@@ -11,10 +11,11 @@ import torch
 from agents.checkpoint import CheckpointError, weights_digest
 from agents.idm.model import IDMConfig
 from agents.idm.train import train_idm, transitions
+from agents.latents import Latents
 from agents.slotdit.diffusion import DiffusionConfig
-from agents.slotdit.latents import Latents, state_slots
 from agents.slotdit.model import DiTConfig
 from agents.slotdit.train import TrainConfig, train_slotdit
+from agents.state_slots import state_slots
 
 TINY_IDM = IDMConfig(width=32, depth=1, heads=2, mlp=64)
 

@@ -7,8 +7,9 @@ import pytest
 import torch
 
 from agents.slotdit.latent_norm import LatentNorm
-from agents.slotdit.latents import state_slots
-from agents.slotdit.train import TrainConfig, load_predictor, train_slotdit
+from agents.slotdit.predictor import load_predictor
+from agents.slotdit.train import TrainConfig, train_slotdit
+from agents.state_slots import state_slots
 from tests.agents.test_slotdit_training import DIFF, TINY
 
 

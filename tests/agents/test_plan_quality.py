@@ -8,13 +8,17 @@ import json
 import pytest
 
 from agents.__main__ import main
-from agents.checkpoint import CheckpointError
-from agents.control.checkpoints import resolve
-from agents.control.plan_quality import (frame_rows, instruction_preference, score_plans,
-                                         start_frames)
+from agents.checkpoint import CheckpointError, resolve
+from agents.control.plan_quality import (
+    frame_rows,
+    instruction_preference,
+    score_plans,
+    start_frames,
+)
 from agents.idm.train import load_idm
-from agents.slotdit.latents import Latents, state_slots
-from agents.slotdit.train import load_predictor
+from agents.latents import Latents
+from agents.slotdit.predictor import load_predictor
+from agents.state_slots import state_slots
 from sandbox.dataset.generator import GenerateConfig, generate
 
 STATE = resolve("slotdit-state", "language_table")

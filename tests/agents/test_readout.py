@@ -8,12 +8,13 @@ import numpy as np
 import pytest
 import torch
 
-from agents.control.checkpoints import SHIPPED, framing, resolve
+from agents.checkpoint import SHIPPED, framing, resolve
 from agents.control.observers import ImageObserver, ReadoutObserver, StateObserver
-from agents.slotdit.latents import STATE_SCALE, encode_slots, state_slots
-from agents.slots.readout import ReadoutConfig, StateReadout, load_readout, to_state_slots
-from agents.slots.readout_train import evaluate, paired, train_readout
+from agents.readout.model import ReadoutConfig, StateReadout, load_readout, to_state_slots
+from agents.readout.train import evaluate, paired, train_readout
+from agents.slots.encode import encode_slots
 from agents.slots.train import load_model
+from agents.state_slots import STATE_SCALE, state_slots
 from sandbox.dataset.generator import GenerateConfig, generate
 from sandbox.registry import get_task
 

@@ -9,16 +9,17 @@ import pytest
 import torch
 
 from agents.__main__ import main
-from agents.checkpoint import CheckpointError
-from agents.control.checkpoints import SHIPPED, framing, resolve
+from agents.checkpoint import SHIPPED, CheckpointError, framing, resolve
+from agents.latents import Latents
+from agents.readout.consistency import ReadoutConsistency
+from agents.readout.model import position_errors
 from agents.slotdit.diffusion import Diffusion, DiffusionConfig
 from agents.slotdit.latent_norm import LatentNorm
-from agents.slotdit.latents import Latents, encode_slots, state_slots
 from agents.slotdit.model import DiTConfig
-from agents.slotdit.readout_consistency import ReadoutConsistency
 from agents.slotdit.train import TrainConfig, train_slotdit
-from agents.slots.readout import position_errors
+from agents.slots.encode import encode_slots
 from agents.slots.train import load_model
+from agents.state_slots import state_slots
 from sandbox.dataset.generator import GenerateConfig, generate
 
 _AGENT = resolve("slotdit-readout", "language_table", SHIPPED)
@@ -96,11 +97,15 @@ def test_training_with_a_readout_logs_the_term_and_refuses_other_latents(image_l
                        warmup_steps=1, readout=str(READOUT))
     state = state_slots(lt_dataset, progress=False).save(tmp_path / "state.safetensors")
     with pytest.raises(CheckpointError, match="reads image slots; the DiT's latents are 'state'"):
-        train_slotdit(state, tmp_path / "bad", TINY, DIFF, tcfg, progress=False)
+        train_slotdit(state, tmp_path / "bad", TINY, DIFF, tcfg, progress=False,
+                      auxiliary=ReadoutConsistency.from_config(tcfg))
     other = Latents.load(path)
     other.spec = {**other.spec, "slot_checkpoint": str(tmp_path / "another_slot_model")}
     with pytest.raises(CheckpointError, match="reads the slots of"):
         train_slotdit(other.save(tmp_path / "other.safetensors"), tmp_path / "bad2", TINY,
+                      DIFF, tcfg, progress=False, auxiliary=ReadoutConsistency.from_config(tcfg))
+    with pytest.raises(ValueError, match="names the loss terms"):      # the config's record
+        train_slotdit(other.save(tmp_path / "other.safetensors"), tmp_path / "bad3", TINY,
                       DIFF, tcfg, progress=False)
     with pytest.raises(ValueError, match="readout_weight must be >= 0"):
         TrainConfig(readout_weight=-1.0)

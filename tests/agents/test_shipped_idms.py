@@ -4,10 +4,10 @@ mean does. Real trained weights from ``assets/checkpoints``, real generated epis
 
 import pytest
 
-from agents.checkpoint import read_config
-from agents.control.checkpoints import SHIPPED
+from agents.checkpoint import SHIPPED, read_config
 from agents.idm.train import evaluate, load_idm
-from agents.slotdit.latents import Latents, state_slots
+from agents.latents import Latents
+from agents.state_slots import state_slots
 from sandbox.dataset.generator import GenerateConfig, generate
 
 

@@ -8,7 +8,7 @@ import sys
 import pytest
 import torch
 
-from agents.control.checkpoints import framing, image_size
+from agents.checkpoint import framing, image_size
 from agents.slots.clips import EpisodeClips
 from agents.slots.train import load_model, train_slots
 

@@ -10,11 +10,14 @@ import numpy as np
 import pytest
 import torch
 
+from agents.latents import Latents
 from agents.slotdit.diffusion import DiffusionConfig
-from agents.slotdit.latents import Latents, encode_slots, state_slots
 from agents.slotdit.model import DiTConfig
-from agents.slotdit.train import TrainConfig, load_predictor, train_slotdit
+from agents.slotdit.predictor import load_predictor
+from agents.slotdit.train import TrainConfig, train_slotdit
+from agents.slots.encode import encode_slots
 from agents.slots.model import SlotModel
+from agents.state_slots import state_slots
 from sandbox.dataset.reader import SandboxDataset
 
 TINY = DiTConfig(preset="tiny", hidden=32, depth=1, heads=2, window=4)

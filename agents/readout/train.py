@@ -17,9 +17,17 @@ import torch
 import torch.nn.functional as F
 
 from agents import checkpoint as ckpt
-from agents.slotdit.latents import Latents
-from agents.slots.readout import (CM, KIND, ReadoutConfig, StateReadout, choose, match,
-                                  save_readout, state_targets)
+from agents.latents import Latents
+from agents.readout.model import (
+    CM,
+    KIND,
+    ReadoutConfig,
+    StateReadout,
+    choose,
+    match,
+    save_readout,
+    state_targets,
+)
 from agents.training_loop import Schedule, run_loop
 
 

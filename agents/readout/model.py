@@ -2,9 +2,9 @@
 
 ``StateReadout`` is a per-slot MLP: each slot (D) of the frozen slot model -> the pose part of
 the state-slot layout (``[x, y, cos yaw, sin yaw]``, normalised as
-``agents.slotdit.latents.state_frame_slots`` does) and logits over the state-slot names plus
+``agents.latents.state_frame_slots`` does) and logits over the state-slot names plus
 ``none`` (a background slot). It is trained frame by frame on a dataset's slot latents and its
-state latents (``agents.slots.readout_train``). Slots carry no fixed identity, so each frame's
+state latents (``agents.readout.train``). Slots carry no fixed identity, so each frame's
 slots are matched to its objects by the Hungarian algorithm on name cross-entropy + pose L1
 (DETR's set loss); slots left over learn ``none``.
 
@@ -27,7 +27,7 @@ from torch import nn
 
 from agents import checkpoint as ckpt
 from agents.config import ConfigMixin
-from agents.slotdit.latents import STATE_CENTRE, STATE_SCALE, state_frame_slots
+from agents.state_slots import STATE_CENTRE, STATE_SCALE, state_frame_slots
 
 KIND = "state-readout"
 POSE = 4          # x, y, cos yaw, sin yaw (the effector's yaw values are 0)

@@ -21,6 +21,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from agents.latents import Latents
 from sandbox.dataset.reader import SandboxDataset
 from tasks.cliport.colors import COLORS
 
@@ -63,8 +64,6 @@ def frame_slots(positions: np.ndarray, kinds: Sequence[str], colours: Sequence[s
 def state_slots(root: str | Path, max_episodes: int | None = None,
                 num_slots: int | None = None, progress: bool = True):
     """State-slot ``Latents`` of a CLIPort dataset (actions: the 6-D pick + place per row)."""
-    from agents.slotdit.latents import Latents
-
     data = SandboxDataset(root)
     n = data.num_episodes if max_episodes is None else min(max_episodes, data.num_episodes)
     need = max(len(data.objects(e)) for e in range(n)) + 1

@@ -16,7 +16,8 @@ denoise), are left out: they carry little, and the IDM takes about a third of a 
 step even without them. Only the DiT learns; the IDM's weights stay as they are.
 
 Not in SlotDiT (the paper trains the predictor and the IDM separately); a departure named as
-such in the run's config (``train.idm``, ``train.idm_weight``).
+such in the run's config (``train.idm``, ``train.idm_weight``). The trainer takes it as an
+``agents.slotdit.auxiliary.AuxiliaryLoss`` (``IDMConsistency.from_config``).
 """
 
 from __future__ import annotations
@@ -28,6 +29,8 @@ import torch
 
 from agents import checkpoint as ckpt
 from agents.idm.model import InverseDynamics
+from agents.idm.train import load_idm
+from agents.slotdit.auxiliary import TrainingBatch
 from agents.slotdit.diffusion import Diffusion
 from agents.slotdit.latent_norm import LatentNorm
 
@@ -37,38 +40,59 @@ MIN_WEIGHT = 0.25
 
 
 class IDMConsistency:
-    def __init__(self, idm: InverseDynamics, norm: LatentNorm, diffusion: Diffusion) -> None:
+    name = "idm_loss"
+
+    def __init__(self, idm: InverseDynamics, weight: float = 0.1, folder: str | Path = "",
+                 meta: dict[str, Any] | None = None) -> None:
         if idm.cfg.frames != 2:
             raise ValueError(f"the IDM-consistency term needs an IDM of 2 frames, this one "
                              f"reads {idm.cfg.frames}")
         self.idm = idm.eval().requires_grad_(False)
-        self.norm = norm
-        self.diffusion = diffusion
+        self.weight, self.folder, self.meta = float(weight), str(folder), meta or {}
+        self.norm: LatentNorm | None = None
+        self.diffusion: Diffusion | None = None
+
+    @classmethod
+    def from_folder(cls, folder: str | Path, weight: float = 0.1) -> "IDMConsistency":
+        """The frozen IDM in ``folder``, checked against the DiT's latents when bound."""
+        meta = ckpt.read_config(folder, "idm")
+        return cls(load_idm(folder), weight, folder, meta)
+
+    @classmethod
+    def from_config(cls, tcfg: Any) -> list["IDMConsistency"]:
+        """The term a SlotDiT ``TrainConfig`` asks for (``idm``, ``idm_weight``), or none."""
+        return [cls.from_folder(tcfg.idm, tcfg.idm_weight)] if tcfg.idm and tcfg.idm_weight > 0 \
+            else []
 
     @classmethod
     def load(cls, folder: str | Path, spec: dict[str, Any], action_dim: int, norm: LatentNorm,
              diffusion: Diffusion) -> "IDMConsistency":
-        """The IDM in ``folder``, checked against the DiT's latents: the same slot model (or
-        state layout) and action size, and consecutive frame pairs."""
-        from agents.idm.train import load_idm
+        """``from_folder`` bound to latents of ``spec`` on the CPU."""
+        term = cls.from_folder(folder)
+        term.bind(spec, action_dim, norm, diffusion, torch.device("cpu"))
+        return term
 
-        meta = ckpt.read_config(folder, "idm")
-        ckpt.check_latents(f"--idm {folder}", meta, spec, SPEC_KEYS, "the DiT's latents")
-        if meta.get("pairs", "consecutive") != "consecutive" or spec.get("frame_stride", 1) != 1:
+    def bind(self, spec: dict[str, Any], action_dim: int, norm: LatentNorm,
+             diffusion: Diffusion, device: torch.device) -> None:
+        """Refuse the DiT's latents unless the IDM reads them: the same slot model (or state
+        layout) and action size, and consecutive frame pairs; then take the run's latent map
+        and diffusion, and move the IDM to ``device`` (``norm`` must already be there)."""
+        what = f"--idm {self.folder}"
+        ckpt.check_latents(what, self.meta, spec, SPEC_KEYS, "the DiT's latents")
+        if self.meta.get("pairs", "consecutive") != "consecutive" or \
+                spec.get("frame_stride", 1) != 1:
             raise ckpt.CheckpointError(
-                f"--idm {folder} reads {meta.get('pairs')!r} pairs and the latents have frame "
+                f"{what} reads {self.meta.get('pairs')!r} pairs and the latents have frame "
                 f"stride {spec.get('frame_stride', 1)}; the IDM-consistency term needs "
                 f"consecutive frames (LanguageTable)")
-        idm = load_idm(folder)
-        if idm.cfg.action_dim != action_dim:
-            raise ckpt.CheckpointError(f"--idm {folder} predicts {idm.cfg.action_dim}-D "
+        if self.idm.cfg.action_dim != action_dim:
+            raise ckpt.CheckpointError(f"{what} predicts {self.idm.cfg.action_dim}-D "
                                        f"actions; the latents hold {action_dim}-D actions")
-        return cls(idm, norm, diffusion)
-
-    def to(self, device: torch.device | str) -> "IDMConsistency":
-        """The IDM moved to ``device`` (the DiT's); ``norm`` must already be there."""
+        self.norm, self.diffusion = norm, diffusion
         self.idm.to(device)
-        return self
+
+    def __call__(self, batch: TrainingBatch) -> torch.Tensor:
+        return self.loss(batch.x0_pred, batch.k, batch.actions)
 
     def pair_weights(self, k: torch.Tensor) -> torch.Tensor:
         """(B, T) levels -> (B, T - 1) weights ``ab_t * ab_{t+1}``."""
