@@ -1,0 +1,83 @@
+"""``eval-plans``: score a predictor's plans offline."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+from agents.checkpoint import CheckpointError
+from agents.cli.common import OnDevice, prepare
+from agents.control.plan_quality import score_plans
+from agents.idm.train import load_idm
+from agents.slotdit.latents import Latents
+from agents.slotdit.train import load_predictor
+from agents.slots.readout import load_readout_of
+from sandbox.atomic import write_text_atomic
+
+
+@dataclass(kw_only=True)
+class Args(OnDevice):
+    """score a predictor's plans offline: the IDM's actions on them against the oracle's, on
+    held-out latents"""
+
+    predictor: str
+    """SlotDiT checkpoint"""
+    idm: str
+    """IDM checkpoint"""
+    latents: str
+    """held-out latents (encode-latents)"""
+    horizon: int = 9
+    """planned frames"""
+    samples: int = 3
+    """plans per start frame"""
+    every: int = 9
+    """start a plan every N frames of each episode"""
+    sampling_steps: int = 10
+    """DDIM steps"""
+    guidance_scale: float | None = None
+    """default: the checkpoint's"""
+    guidance: str | None = None
+    """what guidance drops: history+text or text (default: the checkpoint's)"""
+    schedule: Literal["full", "pyramid"] | None = None
+    """sampling order of the new frames (default: the checkpoint's, full)"""
+    episodes: int | None = None
+    """score the first N episodes of the latents only (default: all)"""
+    candidates: int = 1
+    """plans sampled per start; the one --select picks is scored"""
+    select: Literal["medoid", "text"] = "medoid"
+    """which candidate, as the agent's option: the medoid, or the plan the instruction
+    explains best"""
+    seed: int = 0
+    """seed of the sampling noise"""
+    readout: str | None = None
+    """an object-state readout of the image slots: also score how far from the true places
+    each planned frame puts the effector and the blocks (cm)"""
+    json: str | None = None
+    """also write the scores here"""
+
+
+def run(args: Args) -> int:
+    device = prepare(args, "eval-plans")
+    try:
+        predictor = load_predictor(args.predictor, args.sampling_steps, args.guidance,
+                                   args.schedule).to(device)
+        lat = Latents.load(args.latents)
+        readout = (load_readout_of(args.readout, lat.spec, "--readout", "the latents")
+                   if args.readout else None)
+        scores = score_plans(predictor, load_idm(args.idm), lat, args.horizon,
+                             args.samples, args.every, args.guidance_scale, args.seed,
+                             readout=readout, episodes=args.episodes,
+                             candidates=args.candidates, select=args.select)
+    except (CheckpointError, ValueError, FileNotFoundError) as exc:
+        raise SystemExit(f"eval-plans: {exc}") from exc
+    scores.update(predictor=args.predictor, idm=args.idm, latents=args.latents,
+                  readout=args.readout,
+                  sampling_steps=args.sampling_steps, guidance=args.guidance,
+                  schedule=args.schedule, seed=args.seed, first_episodes=args.episodes)
+    text = json.dumps(scores, indent=2)
+    print(text)
+    if args.json:
+        write_text_atomic(Path(args.json), text + "\n")
+    return 0
