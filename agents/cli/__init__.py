@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import sys
 from types import ModuleType
+from typing import Any
 
 import tyro
 
@@ -42,11 +43,19 @@ COMMANDS: dict[str, ModuleType] = {
 DESCRIPTION = "Training and scoring commands of the slot model, SlotDiT, the IDM and the readout."
 
 
-def main(argv: list[str] | None = None) -> int:
-    argv = list(sys.argv[1:] if argv is None else argv)
+def parse(argv: list[str]) -> Any:
+    """The arguments of ``python -m agents ARGV``: an instance of the command's ``Args``."""
     args = tyro.extras.subcommand_cli_from_dict(
         {name: module.Args for name, module in COMMANDS.items()}, prog="python -m agents",
         description=DESCRIPTION, args=argv, config=(tyro.conf.FlagCreatePairsOff,))
-    name, module = next((n, m) for n, m in COMMANDS.items() if isinstance(args, m.Args))
-    check_lists(args, name)
-    return module.run(args)
+    check_lists(args, command_of(args))
+    return args
+
+
+def command_of(args: Any) -> str:
+    return next(name for name, module in COMMANDS.items() if isinstance(args, module.Args))
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse(list(sys.argv[1:] if argv is None else argv))
+    return COMMANDS[command_of(args)].run(args)

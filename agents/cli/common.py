@@ -5,9 +5,9 @@ field the user leaves out keeps the preset's or the init checkpoint's value."""
 
 from __future__ import annotations
 
+import ast
 import inspect
 import io
-import re
 import textwrap
 import tokenize
 import typing
@@ -72,31 +72,31 @@ def check_lists(args: Any, command: str) -> None:
 
 
 def field_docs(cls: type) -> dict[str, str]:
-    """Each field's help from the dataclass source: its docstring (a string on the next line),
-    or the comment lines right above it and the comment after it ('# -- section' lines are
-    headings, not help)."""
+    """Each field's help from the dataclass source: the comment lines right above it, the
+    comment after it and its docstring (a string after it); '# -- section' lines are
+    headings, not help."""
     source = textwrap.dedent(inspect.getsource(cls))
-    lines = source.splitlines()
     comments, code = {}, set()
     for tok in tokenize.generate_tokens(io.StringIO(source).readline):
         if tok.type == tokenize.COMMENT:
             comments[tok.start[0]] = (tok.string.lstrip("#").strip(), tok.start[0] in code)
         elif tok.type not in (tokenize.NL, tokenize.NEWLINE, tokenize.INDENT, tokenize.DEDENT):
             code.add(tok.start[0])
-    names = {f.name for f in fields(cls)}
+    body = ast.parse(source).body[0].body
     docs = {}
-    for n, line in enumerate(lines, 1):
-        m = re.match(r"    (\w+)\s*:", line)
-        if not m or m.group(1) not in names:
+    for node, after in zip(body, [*body[1:], None]):
+        if not (isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name)):
             continue
-        above, k = [], n - 1
+        above, k = [], node.lineno - 1
         while k in comments and not comments[k][1] and not comments[k][0].startswith("--"):
             above.insert(0, comments[k][0])
             k -= 1
-        inline = [comments[n][0]] if n in comments and comments[n][1] else []
-        nxt = lines[n].strip() if n < len(lines) else ""
-        string = [nxt.strip("\"'")] if nxt.startswith(('"""', "'''")) else []
-        docs[m.group(1)] = " ".join(above + inline + string)
+        end = comments.get(node.end_lineno, ("", False))
+        inline = [end[0]] if end[1] else []
+        string = ([" ".join(after.value.value.split())]
+                  if isinstance(after, ast.Expr) and isinstance(after.value, ast.Constant)
+                  and isinstance(after.value.value, str) else [])
+        docs[node.target.id] = " ".join(above + inline + string)
     return docs
 
 

@@ -51,8 +51,8 @@ def test_cli_refuses_an_unknown_device_and_records_where_a_run_ran(lt_dataset, t
 
     lat = state_slots(lt_dataset, progress=False).save(tmp_path / "state.safetensors")
     common = ["--latents", str(lat), "--no-progress", "--no-malloc-tuning"]
-    dit = ["train-slotdit", *common, "--steps", "1", "--set", "hidden=32", "--set", "depth=1",
-           "--set", "heads=2", "--set", "batch_size=2", "--set", "val_sampling_steps=2"]
+    dit = ["train-slotdit", *common, "--steps", "1", "--dit.hidden", "32", "--dit.depth", "1",
+           "--dit.heads", "2", "--train.batch-size", "2", "--train.val-sampling-steps", "2"]
     with pytest.raises(SystemExit, match="train-slotdit: --device must be one of auto, cpu"):
         main([*dit, "--out", str(tmp_path / "bad"), "--device", "tpu"])
     assert not (tmp_path / "bad").exists()          # refused before anything was written

@@ -81,10 +81,11 @@ def test_training_with_a_readout_logs_the_term_and_refuses_other_latents(image_l
                                                                         lt_dataset, tmp_path):
     path, _ = image_latents
     cli = ["train-slotdit", "--latents", str(path), "--readout", str(READOUT), "--steps", "3",
-           "--set", "hidden=32", "--set", "depth=1", "--set", "heads=2", "--set", "window=4",
-           "--set", "history=2",
-           "--set", "batch_size=4", "--set", "val_episodes=2", "--set", "val_sampling_steps=2",
-           "--set", "warmup_steps=1", "--set", "readout_weight=0.002", "--no-progress",
+           "--dit.hidden", "32", "--dit.depth", "1", "--dit.heads", "2", "--dit.window", "4",
+           "--diffusion.history", "2",
+           "--train.batch-size", "4", "--train.val-episodes", "2",
+           "--train.val-sampling-steps", "2", "--train.warmup-steps", "1",
+           "--train.readout-weight", "0.002", "--no-progress",
            "--no-malloc-tuning"]
     assert main([*cli, "--out", str(tmp_path / "run")]) == 0
     with open(tmp_path / "run" / "train.csv") as f:

@@ -110,11 +110,11 @@ def test_train_resume_and_rollout_from_the_checkpoint(lt_dataset, tmp_path):
     assert a.shape == (1, 7, *lat.slots.shape[1:]) and torch.equal(a, b)
     proc = subprocess.run([sys.executable, "-m", "agents", "train-slotdit", "--latents",
                            str(lat_path), "--out", str(tmp_path / "cli"), "--steps", "2",
-                           "--set", "hidden=32", "--set", "depth=1", "--set", "heads=2",
-                           "--set", "batch_size=2", "--set", "val_sampling_steps=2",
-                           "--set", "nonsense=1", "--no-progress"],
+                           "--dit.hidden", "32", "--dit.depth", "1", "--dit.heads", "2",
+                           "--train.batch-size", "2", "--train.val-sampling-steps", "2",
+                           "--dit.nonsense", "1", "--no-progress"],
                           capture_output=True, text=True, timeout=300)
-    assert proc.returncode != 0 and "unknown setting 'nonsense'" in proc.stderr
+    assert proc.returncode != 0 and "--dit.nonsense" in proc.stderr
 
 
 def test_training_on_several_latents_files_draws_windows_from_all(lt_dataset, tmp_path):
@@ -220,20 +220,20 @@ def test_cli_fine_tune_keeps_the_inits_architecture_and_diffusion_recipe(lt_data
     train_slotdit(lat_path, tmp_path / "a", TINY, DiffusionConfig(window=4, history=2,
                   context_prob=0.5, guidance_scale=2.0), tcfg, progress=False)
     common = ["train-slotdit", "--latents", str(lat_path), "--init", str(tmp_path / "a"),
-              "--steps", "1", "--set", "batch_size=2", "--set", "val_sampling_steps=2",
+              "--steps", "1", "--train.batch-size", "2", "--train.val-sampling-steps", "2",
               "--no-progress", "--no-malloc-tuning"]
     assert main([*common, "--out", str(tmp_path / "b")]) == 0
     meta = json.loads((tmp_path / "b" / "config.json").read_text())
     assert meta["config"]["hidden"] == 32 and meta["config"]["preset"] == "tiny"
     assert meta["diffusion"]["context_prob"] == 0.5 and meta["diffusion"]["history"] == 2
     assert meta["diffusion"]["guidance_scale"] == 2.0
-    assert main([*common, "--out", str(tmp_path / "c"), "--set", "context_prob=0.0"]) == 0
+    assert main([*common, "--out", str(tmp_path / "c"), "--diffusion.context-prob", "0.0"]) == 0
     assert json.loads((tmp_path / "c" / "config.json").read_text()
                       )["diffusion"]["context_prob"] == 0.0
     with pytest.raises(SystemExit, match="--preset 'cpu', but --init .* is a 'tiny' SlotDiT"):
         main([*common, "--out", str(tmp_path / "d"), "--preset", "cpu"])
     with pytest.raises(SystemExit, match="another architecture"):
-        main([*common, "--out", str(tmp_path / "e"), "--set", "hidden=48"])
+        main([*common, "--out", str(tmp_path / "e"), "--dit.hidden", "48"])
 
 
 def test_training_from_text_features_takes_the_encoders_steps_without_the_encoder(
@@ -270,8 +270,8 @@ def test_training_from_text_features_takes_the_encoders_steps_without_the_encode
     with pytest.raises(SystemExit, match="train-slotdit: .* not in the text features"):
         main(["train-slotdit", "--latents", str(lat_path), "--out", str(tmp_path / "x"),
               "--text-features", str(tmp_path / "one.st"), "--steps", "1", "--no-progress",
-              "--no-malloc-tuning", "--set", "hidden=32", "--set", "depth=1", "--set",
-              "heads=2"])
+              "--no-malloc-tuning", "--dit.hidden", "32", "--dit.depth", "1",
+              "--dit.heads", "2"])
     with pytest.raises(ValueError, match="of a 'minilm' encoder; this run's text_encoder is 't5'"):
         train_slotdit(lat_path, tmp_path / "t5", TINY, DIFF, TrainConfig(
             **{**tcfg.__dict__, "text_encoder": "t5"}), progress=False, text_features=feats)
