@@ -16,20 +16,29 @@ $(STAMP): pyproject.toml
 
 setup: $(STAMP)
 
-# A headless evaluation batch: the scripted oracle on five tasks, then the SlotDiT agent and the
-# camera-to-state agent (slotdit-readout; the shipped checkpoints) on Block-4 block-to-block with
-# the same seeds; videos (the agents' with their slot masks beside the camera), results.json, a
-# results table and a bar chart for each.
+# A short headless evaluation batch (README, "make demo"): the scripted oracle on five tasks,
+# then the privileged-state SlotDiT agent and the paper-method image agent on Block-4
+# block-to-block with the same seeds, 10 DDIM steps a plan (as the README's results table);
+# videos (the image agent's with its slot masks beside the camera), results.json, a results
+# table and a bar chart for each. A few episodes only: a sample, not a measurement.
+DEMO_TASKS := lt-block4-b2b,lt-block8-b2bR,lt-block8-separate,lt-nchoosek-test-b2R,cliport-unseen
 demo: $(STAMP)
-	$(VPY) -m sandbox eval --task lt-block4-b2b,lt-block8-b2bR,lt-block8-separate,lt-nchoosek-test-b2R,cliport-unseen \
-	  --agent oracle --episodes 6 --seed 0 --workers 2 --caption --out runs/demo
+	@echo "== demo 1/3: the scripted oracle, 5 tasks x 4 episodes (about 1 min on 2 cores) -> runs/demo"
+	$(VPY) -m sandbox eval --task $(DEMO_TASKS) --agent oracle --episodes 4 --seed 0 --workers 2 \
+	  --caption --out runs/demo
+	@echo "== demo 2/3: slotdit-state (SlotDiT on privileged state slots), lt-block4-b2b x 6 episodes (about 1-2 min) -> runs/demo-slotdit-state"
+	$(VPY) -m sandbox eval --task lt-block4-b2b --agent slotdit-state --episodes 6 --seed 0 \
+	  --workers 2 --agent-option sampling_steps=10 --caption --out runs/demo-slotdit-state
+	@echo "== demo 3/3: slotdit (the paper's image agent), lt-block4-b2b x 6 episodes (about 2-3 min) -> runs/demo-slotdit"
 	$(VPY) -m sandbox eval --task lt-block4-b2b --agent slotdit --episodes 6 --seed 0 --workers 2 \
-	  --caption --out runs/demo-slotdit
-	$(VPY) -m sandbox eval --task lt-block4-b2b --agent slotdit-readout --episodes 6 --seed 0 \
-	  --workers 2 --caption --out runs/demo-slotdit-readout
-	@cat runs/demo/results.md runs/demo-slotdit/results.md runs/demo-slotdit-readout/results.md
+	  --agent-option sampling_steps=10 --caption --out runs/demo-slotdit
+	@cat runs/demo/results.md runs/demo-slotdit-state/results.md runs/demo-slotdit/results.md
+	@echo "== 4 to 6 episodes a task are a small sample: 2 of 6 has a 95% interval of 10-70%, 4 of 6 of 30-90%."
+	@echo "   The README's results table has 200 episodes a cell (make paper-control AGENT=...)."
 
 test: $(STAMP)
+	@{ ldconfig -p 2>/dev/null || /sbin/ldconfig -p 2>/dev/null; } | grep -q libOSMesa || \
+	  echo "note: libosmesa6 missing: the OSMesa fallback tests will be skipped; apt-get install libosmesa6"
 	$(VPY) -m pytest -q
 
 bench: $(STAMP)
