@@ -44,12 +44,12 @@ test: $(STAMP)
 bench: $(STAMP)
 	$(VPY) bench/env_speed.py
 
-# The README's oracle table: 200 seeded episodes for every family and block set.
+# The oracle table (docs/experiments.md): 200 seeded episodes for every family and block set.
 oracle-table: $(STAMP)
 	$(VPY) -m sandbox eval --task $$(cat bench/oracle_tasks.txt) --agent oracle --episodes 200 \
 	  --seed 0 --workers 2 --no-video --image-size none --out runs/oracle-200
 
-# The README's CLIPort oracle table: 200 seeded test episodes of every colour variant.
+# The CLIPort oracle table (docs/experiments.md): 200 seeded test episodes of every colour variant.
 cliport-table: $(STAMP)
 	$(VPY) -m sandbox eval --task cliport-seen,cliport-unseen,cliport-full --agent oracle \
 	  --episodes 200 --seed 0 --workers 2 --no-video --image-size none --out runs/cliport-200
