@@ -127,6 +127,28 @@ def _init_from(model: InverseDynamics, init: str | Path, spec: dict[str, Any]) -
     return ckpt.init_fact(init, meta)
 
 
+def _resume(out: Path, model: InverseDynamics, opt: torch.optim.Optimizer, pairs: str,
+            ahead: int | None, init: str | Path | None, init_fact: Any) -> tuple[int, float]:
+    """Load ``out``'s weights and train state into the model and optimiser (refusing a run
+    of other pairs or another init): (step, wall seconds); (0, 0) for a new run."""
+    state = ckpt.load_train_state(out)
+    if state is None:
+        return 0, 0.0
+    done = ckpt.read_config(out, KIND)
+    done_pairs = done.get("pairs", "consecutive")
+    if (done_pairs, done.get("ahead")) != (pairs, ahead):
+        name = lambda p, a: p if a is None else f"{p} (ahead {a})"  # noqa: E731
+        raise ValueError(f"{out} holds an IDM trained on "
+                         f"{name(done_pairs, done.get('ahead'))} pairs, not "
+                         f"{name(pairs, ahead)}; use a new --out")
+    if done.get("init") != init_fact:
+        raise ValueError(f"{out} was fine-tuned from another init than {init}; use a new "
+                         f"--out")
+    ckpt.load_weights(out, model)
+    opt.load_state_dict(state["optimizer"])
+    return int(state["step"]), float(state["wall_s"])
+
+
 def train_idm(latents: str | Path | list[str | Path], out: str | Path,
               cfg: IDMConfig | None = None, steps: int = 3000, batch_size: int = 64,
               lr: float = 1e-4, grad_clip: float = 0.05,
@@ -163,22 +185,7 @@ def train_idm(latents: str | Path | list[str | Path], out: str | Path,
     model.to(dev)
     mean_action = train.actions[torch.as_tensor(idx[:, 0])].mean(0).to(dev)
     opt = torch.optim.Adam(model.parameters(), lr=lr)
-    step, wall = 0, 0.0
-    state = ckpt.load_train_state(out)
-    if state is not None:
-        done = ckpt.read_config(out, KIND)
-        done_pairs = done.get("pairs", "consecutive")
-        if (done_pairs, done.get("ahead")) != (pairs, ahead):
-            name = lambda p, a: p if a is None else f"{p} (ahead {a})"  # noqa: E731
-            raise ValueError(f"{out} holds an IDM trained on "
-                             f"{name(done_pairs, done.get('ahead'))} pairs, not "
-                             f"{name(pairs, ahead)}; use a new --out")
-        if done.get("init") != init_fact:
-            raise ValueError(f"{out} was fine-tuned from another init than {init}; use a new "
-                             f"--out")
-        ckpt.load_weights(out, model)
-        opt.load_state_dict(state["optimizer"])
-        step, wall = int(state["step"]), float(state["wall_s"])
+    step, wall = _resume(out, model, opt, pairs, ahead, init, init_fact)
     facts = {"latents_file": ",".join(map(str, files)),
              "val_latents_file": (",".join(map(str, vfiles)) if val_latents is not None
                                   else "held out"),

@@ -65,6 +65,30 @@ def validation_picture(model: SlotModel, clips: EpisodeClips, window: tuple[int,
     return write_png(path, pic)
 
 
+def _train_and_validation(cfg: SlotConfig, data: str | Path, val_data: str | Path | None,
+                          max_episodes: int | None, progress: bool
+                          ) -> tuple[EpisodeClips, EpisodeClips]:
+    """(train, validation) clips: ``val_data``'s, or the last 10% of the episodes held out."""
+    train_clips = EpisodeClips.load(data, cfg, max_episodes, progress)
+    if val_data is not None:
+        return train_clips, EpisodeClips.load(val_data, cfg, None, progress)
+    k = max(1, len(train_clips.frames) // 10)
+    val = EpisodeClips(train_clips.frames[-k:], train_clips.labels[-k:],
+                       train_clips.instructions[-k:], train_clips.source + " (held out)")
+    return EpisodeClips(train_clips.frames[:-k], train_clips.labels[:-k],
+                        train_clips.instructions[:-k], train_clips.source), val
+
+
+def _resume(out: Path, model: SlotModel, opt: torch.optim.Optimizer) -> tuple[int, float]:
+    """Load ``out``'s weights and train state: (step, wall seconds); (0, 0) for a new run."""
+    state = ckpt.load_train_state(out)
+    if state is None:
+        return 0, 0.0
+    ckpt.load_weights(out, model, strict_prefixes=FROZEN)
+    opt.load_state_dict(state["optimizer"])
+    return int(state["step"]), float(state["wall_s"])
+
+
 def train_slots(cfg: SlotConfig, data: str | Path, out: str | Path,
                 val_data: str | Path | None = None, val_every: int = 250,
                 ckpt_every: int = 250, log_every: int = 10, val_clips: int = 64,
@@ -84,27 +108,14 @@ def train_slots(cfg: SlotConfig, data: str | Path, out: str | Path,
                              f"same preset and overrides (saved: {json.dumps(saved)})")
     torch.manual_seed(cfg.seed)
     model = SlotModel(cfg, dinov2)
-    train_clips = EpisodeClips.load(data, cfg, max_episodes, progress)
-    if val_data is not None:
-        val = EpisodeClips.load(val_data, cfg, None, progress)
-    else:                      # hold out the last 10% of the episodes
-        k = max(1, len(train_clips.frames) // 10)
-        val = EpisodeClips(train_clips.frames[-k:], train_clips.labels[-k:],
-                           train_clips.instructions[-k:], train_clips.source + " (held out)")
-        train_clips = EpisodeClips(train_clips.frames[:-k], train_clips.labels[:-k],
-                                   train_clips.instructions[:-k], train_clips.source)
+    train_clips, val = _train_and_validation(cfg, data, val_data, max_episodes, progress)
     windows = val.windows(cfg.clip_length)
     windows = [windows[i] for i in np.linspace(0, len(windows) - 1,
                                                 min(val_clips, len(windows))).astype(int)]
     model.to(dev)
     params = [p for p in model.parameters() if p.requires_grad]
     opt = torch.optim.Adam(params, lr=cfg.lr)
-    step, wall = 0, 0.0
-    state = ckpt.load_train_state(out)
-    if state is not None:
-        ckpt.load_weights(out, model, strict_prefixes=FROZEN)
-        opt.load_state_dict(state["optimizer"])
-        step, wall = int(state["step"]), float(state["wall_s"])
+    step, wall = _resume(out, model, opt)
     facts = {"data": str(data), "val_data": str(val_data) if val_data else "held out",
              "train_frames": train_clips.num_frames, "train_episodes": len(train_clips.frames),
              **devices.describe(dev)}
