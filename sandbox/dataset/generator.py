@@ -28,7 +28,9 @@ import numpy as np
 
 from sandbox.atomic import write_text_atomic
 from sandbox.dataset.rollout import rollout
-from sandbox.dataset.writer import ShardWriter, clean_staging, finalize
+from sandbox.dataset.finalize import finalize
+from sandbox.dataset.shard_writer import ShardWriter
+from sandbox.dataset.staging import clean_staging
 from sandbox.evaluate import episode_seed, terminate_raises, worker_environ
 from sandbox.registry import (NO_PREFERENCE, UnknownNameError, agent_names,
                               agent_observation_framing, agent_observation_size, get_task,

@@ -16,6 +16,7 @@ import os
 from pathlib import Path
 from typing import Any
 
+import cv2
 import numpy as np
 import torch
 from torch.utils.data import Dataset
@@ -105,8 +106,6 @@ class ClipDataset(Dataset):
         if self.with_masks:
             masks = data.masks(e, rows)
             if self.size is not None:
-                import cv2
-
                 masks = np.stack([cv2.resize(m, self.size[::-1], interpolation=cv2.INTER_NEAREST)
                                   for m in masks])
             item["masks"] = torch.from_numpy(masks)

@@ -13,16 +13,14 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, Self
 
+import av
+import cv2
 import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from sandbox.dataset.writer import (
-    CODEBASE_VERSION,
-    EXTRAS_EPISODES_PATH,
-    EXTRAS_PATH,
-    decode_mask,
-)
+from sandbox.dataset.encoding import decode_mask
+from sandbox.dataset.format import CODEBASE_VERSION, EXTRAS_EPISODES_PATH, EXTRAS_PATH
 
 TOLERANCE_S = 1e-4  # lerobot's default timestamp tolerance
 
@@ -57,8 +55,6 @@ class _VideoCursor:
     """An open container plus where its decoder stands."""
 
     def __init__(self, path: Path) -> None:
-        import av
-
         self.path = path
         self.container = av.open(str(path))
         self.stream = self.container.streams.video[0]
@@ -183,6 +179,7 @@ class SandboxDataset:
     def framing(self) -> str:
         """How frames at another aspect than the camera's own were framed
         (``sandbox.render.FRAMINGS``); ``crop`` for datasets from before it was recorded."""
+        # here, not at the top: sandbox.render loads mujoco and picks the GL backend
         from sandbox.render import LEGACY_FRAMING
 
         return self.info.get("sandbox", {}).get("sandbox", {}).get("framing") or LEGACY_FRAMING
@@ -336,8 +333,6 @@ class SandboxDataset:
         for j, i in enumerate(idx.tolist()):
             img = lookup[i]
             if size is not None and img.shape[:2] != (out_h, out_w):
-                import cv2
-
                 img = cv2.resize(img, (out_w, out_h), interpolation=cv2.INTER_AREA)
             out[j] = img
         return out
