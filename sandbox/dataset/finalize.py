@@ -111,7 +111,7 @@ def finalize(root: str | os.PathLike, shards: list[int], *, fps: float, robot_ty
 
 
 def _load_checked(root: Path, shards: list[int],
-                  fps: int | float) -> list[tuple[int, Path, dict[str, Any], pa.Table]]:
+                  fps: float) -> list[tuple[int, Path, dict[str, Any], pa.Table]]:
     """The shards with episodes, loaded, each checked against the first one and ``fps``."""
     loaded = [(s, *load_shard(root, s)) for s in shards]
     loaded = [item for item in loaded if item[2]["episodes"] > 0]

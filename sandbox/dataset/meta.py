@@ -109,7 +109,7 @@ def _feature_names(n: int, prefix: str) -> list[str]:
     return [f"{prefix}_{i}" for i in range(n)]
 
 
-def features(shard: dict[str, Any], video: dict[str, Any], fps: int | float,
+def features(shard: dict[str, Any], video: dict[str, Any], fps: float,
              names: dict[str, list[str]]) -> dict[str, Any]:
     """info.json's features, from the first shard's summary and its probed video."""
     h, w = shard["height"], shard["width"]
@@ -172,7 +172,7 @@ def sandbox_info(shard: dict[str, Any], gl_backends: list[str], shards: list[int
 
 
 def info_json(*, robot_type: str, total_episodes: int, total_frames: int, total_tasks: int,
-              fps: int | float, features: dict[str, Any],
+              fps: float, features: dict[str, Any],
               sandbox: dict[str, Any]) -> dict[str, Any]:
     """``meta/info.json``'s content (LeRobot v3.0 keys, then "sandbox")."""
     return {
