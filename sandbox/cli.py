@@ -117,8 +117,10 @@ def build_parser() -> argparse.ArgumentParser:
     gen.add_argument("--workers", type=_positive_int, default=1, help="local worker processes")
     gen.add_argument("--ray", default=None, metavar="ADDRESS",
                      help="run shards as Ray tasks: 'auto', an address, or 'local'")
-    gen.add_argument("--shard-attempts", type=_positive_int, default=25,
-                     help="episodes attempted per shard (the unit of resumption)")
+    gen.add_argument("--shard-attempts", type=_positive_int, default=None,
+                     help="episodes attempted per shard (the unit of resumption and of work "
+                          "per worker; default: from --episodes, 1 to 25, about 16 shards, "
+                          "or what the dataset in --out was started with)")
     gen.add_argument("--max-steps", type=_positive_int, default=200)
     gen.add_argument("--prefix-agent", default=None, metavar="AGENT",
                      help="before recording, AGENT (e.g. random) acts for 1..--prefix-steps "
@@ -187,9 +189,9 @@ def _generate(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
     except (UnknownNameError, ValueError) as e:
         parser.exit(2, f"sandbox generate: error: {e}\n")
     report = info["_report"]
-    print(f"{report['kept']} episodes ({info['total_frames']} frames) in {args.out}; "
-          f"{report['failed']} failed attempts; {report['dataset_mb']:.1f} MB, "
-          f"{report['disk_free_gb']:.1f} GB free")
+    print(f"{report['kept']} episodes ({info['total_frames']} frames) in {args.out}, from "
+          f"{report['attempts']} attempts ({report['failed']} failed); "
+          f"{report['dataset_mb']:.1f} MB, {report['disk_free_gb']:.1f} GB free")
     return 0
 
 

@@ -1,34 +1,47 @@
 """Generate a dataset of successful oracle episodes: sharded, resumable, parallel, distributed.
 
 The unit of work is a *shard*: attempts ``[s K, (s + 1) K)`` of a task, each attempt one seeded
-episode (the task's own seed scheme, e.g. CLIPort's, or a hash of task, split and attempt).
+episode (the task's own seed scheme, e.g. CLIPort's, or a hash of task, split and attempt), so
+an attempt's seed depends on its index alone, never on the shard size or the worker count.
 A shard keeps its successful episodes (failures are counted) and is written by one
 ``ShardWriter`` under a temporary name, then renamed, then summarised in ``shard-XXXXX.json``;
 a shard counts as done only when both exist. Killing the generator at any moment loses at most
 the shards in flight; running the same command again cleans the leftovers and continues.
 The dataset is the first ``episodes`` kept episodes in shard order, so the same command gives
 the same episodes however many workers ran and however often it was resumed. ``finalize``
-then writes the LeRobot v3.0 layout.
+then writes the LeRobot v3.0 layout (one data, extras and video file per shard used).
+
+The shard size ``K`` is ``--shard-attempts`` where given, else it follows from the episode
+count alone (:func:`shard_attempts_for`: small jobs get small shards, so that they too spread
+over the workers); a dataset that is resumed or extended keeps the size it was started with.
+Progress is reported per attempt: workers send each attempt's outcome through a queue.
 
 Workers are processes started with "spawn" (each builds its own env and renderer, one
-llvmpipe thread) or, with ``ray``, Ray tasks on a cluster (``auto``, an address, or ``local``).
+llvmpipe thread) or, with ``ray``, Ray tasks on a cluster (``auto``, an address, or ``local``;
+their progress arrives per shard).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import multiprocessing as mp
+import queue
 import shutil
+from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any
 
 import numpy as np
+import pyarrow.parquet as pq
+from tqdm import tqdm
 
 from sandbox.atomic import write_text_atomic
-from sandbox.dataset.rollout import rollout
 from sandbox.dataset.finalize import finalize
+from sandbox.dataset.format import EXTRAS_EPISODES_PATH
+from sandbox.dataset.rollout import rollout
 from sandbox.dataset.shard_writer import ShardWriter
 from sandbox.dataset.staging import clean_staging
 from sandbox.evaluate import episode_seed, terminate_raises, worker_environ
@@ -36,6 +49,19 @@ from sandbox.registry import (NO_PREFERENCE, UnknownNameError, agent_names,
                               agent_observation_framing, agent_observation_size, get_task,
                               make_agent, tasks)
 from sandbox.render import DEFAULT_FRAMING, LEGACY_FRAMING, check_framing_name
+
+MAX_SHARD_ATTEMPTS = 25   # the automatic shard size for large jobs
+PARALLEL_SHARDS = 16      # smaller jobs are cut into about this many shards
+
+# report(shard, attempt, kept): one attempt's outcome, as it happens
+Report = Callable[[int, int, bool], None]
+
+
+def shard_attempts_for(episodes: int) -> int:
+    """The shard size for a job of ``episodes``: up to 25 attempts, fewer for small jobs so
+    they make about 16 shards. It depends on the episode count only, so the dataset's files
+    are the same whatever the worker count."""
+    return min(MAX_SHARD_ATTEMPTS, max(1, math.ceil(episodes / PARALLEL_SHARDS)))
 
 
 @dataclass(frozen=True)
@@ -48,7 +74,7 @@ class GenerateConfig:
     image_size: tuple[int, int] = (224, 224)
     framing: str = DEFAULT_FRAMING  # sandbox.render: the camera's full view resized, or "crop"
     workers: int = 1
-    shard_attempts: int = 25
+    shard_attempts: int | None = None  # None: what the dataset has, else shard_attempts_for()
     max_steps: int = 200
     agent: str = "oracle"
     oracle_options: tuple[tuple[str, str], ...] = ()  # e.g. (("speed", "original"),)
@@ -60,8 +86,9 @@ class GenerateConfig:
 
     def __post_init__(self) -> None:
         for name in ("episodes", "workers", "shard_attempts", "max_steps"):
-            if getattr(self, name) <= 0:
-                raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
+            value = getattr(self, name)
+            if value is not None and value <= 0:
+                raise ValueError(f"{name} must be positive, got {value}")
         if len(self.image_size) != 2 or min(self.image_size) <= 0:
             raise ValueError(f"image size must be two positive ints, got {self.image_size}")
         check_framing_name(self.framing)
@@ -71,6 +98,14 @@ class GenerateConfig:
                              f"{self.prefix_steps}")
         if self.prefix_options and self.prefix_agent is None:
             raise ValueError(f"prefix options {dict(self.prefix_options)} need a prefix agent")
+
+
+@dataclass(frozen=True)
+class GenerateProgress:
+    """Where a run stands: what ``generate``'s ``on_progress`` gets after every attempt."""
+    kept: int       # successful episodes so far, at most the episodes asked for
+    attempts: int   # attempts finished so far (this run's and those it resumed), kept or not
+    failed: int     # attempts that were not kept
 
 
 def resolve_task(task: str, split: str) -> str:
@@ -135,8 +170,10 @@ def _env_for(cfg: GenerateConfig, task: str):
     return _ENVS[key]
 
 
-def run_shard(cfg: GenerateConfig, task: str, shard: int) -> dict[str, Any]:
-    """Roll out the shard's attempts and write its kept episodes; returns its summary."""
+def run_shard(cfg: GenerateConfig, task: str, shard: int,
+              report: Report | None = None) -> dict[str, Any]:
+    """Roll out the shard's attempts and write its kept episodes; returns its summary.
+    ``report`` hears each attempt's outcome as it happens."""
     root = Path(cfg.out)
     env = _env_for(cfg, task)
     spec = get_task(task)
@@ -152,12 +189,15 @@ def run_shard(cfg: GenerateConfig, task: str, shard: int) -> dict[str, Any]:
                 prefix = make_agent(cfg.prefix_agent, spec, env, seed, dict(cfg.prefix_options))
                 steps = int(np.random.default_rng([seed, 1]).integers(1, cfg.prefix_steps + 1))
             record = rollout(env, agent, seed, cfg.max_steps, prefix, steps)
-            if record is not None and record.success:
+            ok = record is not None and record.success
+            if ok:
                 record.meta["attempt"] = attempt
                 writer.add(record)
                 kept.append(seed)
             else:
                 failed.append(seed)
+            if report is not None:
+                report(shard, attempt, ok)
         writer.close()
     except BaseException:
         writer.abort()
@@ -168,24 +208,61 @@ def run_shard(cfg: GenerateConfig, task: str, shard: int) -> dict[str, Any]:
     return summary
 
 
+# -- worker processes -------------------------------------------------------------------------
+_EVENTS = None  # in a worker process: the queue its attempts' outcomes go to
+
+
+def _init_worker(events) -> None:
+    global _EVENTS
+    _EVENTS = events
+
+
+def _put_event(shard: int, attempt: int, kept: bool) -> None:
+    _EVENTS.put((shard, attempt, kept))
+
+
 def _worker_run(args: tuple[GenerateConfig, str, int]) -> dict[str, Any]:
-    return run_shard(*args)
+    return run_shard(*args, report=_put_event if _EVENTS is not None else None)
 
 
-# -- the driver -------------------------------------------------------------------------------
-def _run_local(cfg: GenerateConfig, task: str, shards: list[int]) -> Iterator[dict[str, Any]]:
+def _drain(events, report: Report) -> None:
+    """Hand every outcome waiting in ``events`` to ``report``."""
+    while True:
+        try:
+            event = events.get_nowait()
+        except queue.Empty:
+            return
+        report(*event)
+
+
+def _run_local(cfg: GenerateConfig, task: str, shards: list[int],
+               report: Report) -> Iterator[dict[str, Any]]:
     if cfg.workers == 1:
         for s in shards:
-            yield run_shard(cfg, task, s)
+            yield run_shard(cfg, task, s, report)
         return
-    with worker_environ(), terminate_raises():
-        with mp.get_context("spawn").Pool(min(cfg.workers, len(shards))) as pool:
-            yield from pool.imap_unordered(_worker_run, [(cfg, task, s) for s in shards])
+    ctx = mp.get_context("spawn")
+    events = ctx.Queue()
+    with worker_environ(), terminate_raises(), \
+            ctx.Pool(min(cfg.workers, len(shards)), initializer=_init_worker,
+                     initargs=(events,)) as pool:
+        results = pool.imap_unordered(_worker_run, [(cfg, task, s) for s in shards])
+        for _ in shards:
+            while True:
+                _drain(events, report)
+                try:
+                    summary = results.next(timeout=0.05)
+                except mp.TimeoutError:
+                    continue
+                break
+            _drain(events, report)
+            yield summary
 
 
-def _run_ray(cfg: GenerateConfig, task: str, shards: list[int]) -> Iterator[dict[str, Any]]:
+def _run_ray(cfg: GenerateConfig, task: str, shards: list[int],
+             report: Report) -> Iterator[dict[str, Any]]:
     try:
-        import ray
+        import ray  # an optional dependency (the "ray" extra)
     except ImportError as err:
         raise RuntimeError("--ray needs Ray: pip install 'slotdit-sandbox[ray]'") from err
     if not ray.is_initialized():
@@ -199,29 +276,107 @@ def _run_ray(cfg: GenerateConfig, task: str, shards: list[int]) -> Iterator[dict
         yield ray.get(ready[0])
 
 
-def generate(cfg: GenerateConfig) -> dict[str, Any]:
-    """Generate (or resume) the dataset at ``cfg.out``; returns the final ``info.json``."""
-    from tqdm import tqdm
+# -- the driver -------------------------------------------------------------------------------
+class _Tally:
+    """Counts attempts and kept episodes as they happen (shards in flight) and as shards end;
+    an outcome that arrives after its shard's summary is already counted there."""
 
-    task = resolve_task(cfg.task, cfg.split)
+    def __init__(self, episodes: int, done: dict[int, dict[str, Any]],
+                 listener: Callable[[GenerateProgress], None]) -> None:
+        self.episodes, self.listener = episodes, listener
+        self.final = {s: (d["attempts"], d["kept"]) for s, d in done.items()}
+        self.live: dict[int, dict[int, bool]] = {}
+
+    def attempt(self, shard: int, attempt: int, kept: bool) -> None:
+        if shard not in self.final:
+            self.live.setdefault(shard, {})[attempt] = kept
+            self.listener(self.progress())
+
+    def shard(self, summary: dict[str, Any]) -> None:
+        self.final[summary["shard"]] = (summary["attempts"], summary["kept"])
+        self.live.pop(summary["shard"], None)
+        self.listener(self.progress())
+
+    def progress(self) -> GenerateProgress:
+        attempts = sum(a for a, _ in self.final.values()) + sum(map(len, self.live.values()))
+        kept = sum(k for _, k in self.final.values()) + \
+            sum(sum(outcomes.values()) for outcomes in self.live.values())
+        return GenerateProgress(kept=min(kept, self.episodes), attempts=attempts,
+                                failed=attempts - kept)
+
+
+def _used_shards(done: dict[int, dict[str, Any]], episodes: int) -> tuple[int, list[int]]:
+    """Kept episodes in the contiguous run of done shards 0, 1, ... that the dataset uses."""
+    total, order, s = 0, [], 0
+    while s in done and total < episodes:
+        total += done[s]["kept"]
+        order.append(s)
+        s += 1
+    return total, order
+
+
+def _shards_to_run(cfg: GenerateConfig, done: dict[int, dict[str, Any]]) -> list[int]:
+    """The next shards not yet done, as many as the kept rate so far says are missing."""
+    kept_now = sum(d["kept"] for d in done.values())
+    attempts_now = sum(d["attempts"] for d in done.values())
+    rate = kept_now / attempts_now if attempts_now else 0.95
+    missing_kept = cfg.episodes - _used_shards(done, cfg.episodes)[0]
+    wanted = max(1, math.ceil(missing_kept / max(rate, 0.05) / cfg.shard_attempts))
+    todo, s = [], 0
+    while len(todo) < wanted:
+        if s not in done:
+            todo.append(s)
+        s += 1
+    return todo
+
+
+def _run_shards(cfg: GenerateConfig, task: str, done: dict[int, dict[str, Any]],
+                on_progress: Callable[[GenerateProgress], None] | None) -> None:
+    """Run shards until the contiguous done ones hold ``cfg.episodes``; ``done`` fills up."""
+    run = _run_ray if cfg.ray else _run_local
+    with tqdm(total=cfg.episodes, unit="ep", desc=f"generate {task}", disable=not cfg.progress,
+              dynamic_ncols=True) as bar:
+        def show(progress: GenerateProgress) -> None:
+            bar.update(progress.kept - bar.n)
+            bar.set_postfix(attempts=progress.attempts, failed=progress.failed)
+            if on_progress is not None:
+                on_progress(progress)
+
+        tally = _Tally(cfg.episodes, done, show)
+        bar.update(tally.progress().kept)
+        while _used_shards(done, cfg.episodes)[0] < cfg.episodes:
+            for summary in run(cfg, task, _shards_to_run(cfg, done), tally.attempt):
+                done[summary["shard"]] = summary
+                tally.shard(summary)
+
+
+def _check_agents(cfg: GenerateConfig, task: str) -> None:
+    """A bad prefix agent, or a bad option of either agent: say so before any shard runs."""
     if cfg.prefix_agent is not None and cfg.prefix_agent not in agent_names():
         raise UnknownNameError(f"unknown prefix agent {cfg.prefix_agent!r}; valid agents: "
                                f"{', '.join(agent_names())}")
     _prefix_view(cfg, task)              # a prefix agent that sees other frames: say so now
-    if cfg.oracle_options:               # a bad option or value: say so before any shard runs
+    if cfg.oracle_options:
         make_agent(cfg.agent, get_task(task), _env_for(cfg, task), 0, dict(cfg.oracle_options))
     if cfg.prefix_options:
         make_agent(cfg.prefix_agent, get_task(task), _env_for(cfg, task), 0,
                    dict(cfg.prefix_options))
-    root = Path(cfg.out)
-    root.mkdir(parents=True, exist_ok=True)
+
+
+def _settle(cfg: GenerateConfig, task: str, root: Path) -> GenerateConfig:
+    """``cfg`` with its shard size settled, checked against (or recorded in) ``generate.json``:
+    a dataset continues only with the settings it was started with."""
     config_path = root / "generate.json"
+    previous = json.loads(config_path.read_text()) if config_path.exists() else None
+    if cfg.shard_attempts is None:
+        attempts = previous.get("shard_attempts") if previous else None
+        cfg = dataclasses.replace(cfg, shard_attempts=attempts or shard_attempts_for(
+            cfg.episodes))
     settings = {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(cfg).items()
                 if k not in ("workers", "ray", "progress", "out", "episodes")}
     settings["task"] = task
     settings = json.loads(json.dumps(settings))  # tuples -> lists, as read back from disk
-    if config_path.exists():
-        previous = json.loads(config_path.read_text())
+    if previous is not None:
         previous.setdefault("framing", LEGACY_FRAMING)
         previous.setdefault("prefix_agent", None)
         previous.setdefault("prefix_steps", 0)
@@ -232,58 +387,51 @@ def generate(cfg: GenerateConfig) -> dict[str, Any]:
                              f"use another --out or the same settings ({settings})")
     else:
         write_text_atomic(config_path, json.dumps(settings, indent=2))
+    return cfg
+
+
+def generate(cfg: GenerateConfig,
+             on_progress: Callable[[GenerateProgress], None] | None = None) -> dict[str, Any]:
+    """Generate (or resume) the dataset at ``cfg.out``; returns the final ``info.json`` with
+    ``_report``: the episodes in the dataset, the attempts they took and the failed ones
+    among them, sizes. ``on_progress`` hears where the run stands after every attempt."""
+    task = resolve_task(cfg.task, cfg.split)
+    _check_agents(cfg, task)
+    root = Path(cfg.out)
+    root.mkdir(parents=True, exist_ok=True)
+    cfg = _settle(cfg, task, root)
     clean_staging(root)
     done = done_shards(root)
-
-    def prefix_kept() -> tuple[int, list[int]]:
-        """Kept episodes in the contiguous run of done shards 0, 1, ... that the dataset uses."""
-        total, order, s = 0, [], 0
-        while s in done and total < cfg.episodes:
-            total += done[s]["kept"]
-            order.append(s)
-            s += 1
-        return total, order
-
-    run = _run_ray if cfg.ray else _run_local
-    with tqdm(total=cfg.episodes, unit="ep", desc=f"generate {task}", disable=not cfg.progress,
-              dynamic_ncols=True) as bar:
-        bar.update(min(prefix_kept()[0], cfg.episodes))
-        while prefix_kept()[0] < cfg.episodes:
-            kept_now = sum(d["kept"] for d in done.values())
-            attempts_now = sum(d["attempts"] for d in done.values())
-            rate = kept_now / attempts_now if attempts_now else 0.95
-            missing_kept = cfg.episodes - prefix_kept()[0]
-            wanted = max(1, math.ceil(missing_kept / max(rate, 0.05) / cfg.shard_attempts))
-            todo, s = [], 0
-            while len(todo) < wanted:
-                if s not in done:
-                    todo.append(s)
-                s += 1
-            for summary in run(cfg, task, todo):
-                done[summary["shard"]] = summary
-                bar.update(min(summary["kept"], max(0, cfg.episodes - bar.n)))
-                attempts = sum(d["attempts"] for d in done.values())
-                bar.set_postfix(kept=sum(d["kept"] for d in done.values()),
-                                failed=attempts - sum(d["kept"] for d in done.values()))
-    total, order = prefix_kept()
+    _run_shards(cfg, task, done, on_progress)
+    _, order = _used_shards(done, cfg.episodes)
     env = _env_for(cfg, task)
     failed = sum(len(done[s]["failed_seeds"]) for s in order)
-    finalize(root, order, fps=env.unwrapped.video_fps, robot_type=getattr(getattr(env.unwrapped.task, "robot", None), "name", "unknown"),
-                    max_episodes=cfg.episodes, extra_info={
-                        "sandbox": {"task": task, "split": cfg.split, "agent": cfg.agent,
-                                    "oracle_options": dict(cfg.oracle_options),
-                                    "prefix_agent": cfg.prefix_agent,
-                                    "prefix_steps": cfg.prefix_steps,
-                                    "prefix_options": dict(cfg.prefix_options),
-                                    "base_seed": cfg.seed, "image_size": list(cfg.image_size),
-                                    "framing": cfg.framing,
-                                    "attempts": sum(done[s]["attempts"] for s in order),
-                                    "failed_attempts": failed}})
+    robot = getattr(getattr(env.unwrapped.task, "robot", None), "name", "unknown")
+    finalize(root, order, fps=env.unwrapped.video_fps, robot_type=robot,
+             max_episodes=cfg.episodes, extra_info={
+                 "sandbox": {"task": task, "split": cfg.split, "agent": cfg.agent,
+                             "oracle_options": dict(cfg.oracle_options),
+                             "prefix_agent": cfg.prefix_agent,
+                             "prefix_steps": cfg.prefix_steps,
+                             "prefix_options": dict(cfg.prefix_options),
+                             "base_seed": cfg.seed, "image_size": list(cfg.image_size),
+                             "framing": cfg.framing,
+                             "attempts": sum(done[s]["attempts"] for s in order),
+                             "failed_attempts": failed}})
     info = json.loads((root / "meta" / "info.json").read_text())
-    usage = shutil.disk_usage(root)
-    info["_report"] = {"kept": min(total, cfg.episodes), "failed": failed,
-                       "dataset_mb": _size_mb(root), "disk_free_gb": usage.free / 1e9}
+    attempts = _attempts_used(root)
+    info["_report"] = {"kept": info["total_episodes"], "attempts": attempts,
+                       "failed": attempts - info["total_episodes"],
+                       "dataset_mb": _size_mb(root),
+                       "disk_free_gb": shutil.disk_usage(root).free / 1e9}
     return info
+
+
+def _attempts_used(root: Path) -> int:
+    """The attempts the dataset's episodes took: attempts 0 .. its last episode's (shards 0,
+    1, ... ran them all), whatever the shards' later attempts did."""
+    metas = pq.read_table(root / EXTRAS_EPISODES_PATH, columns=["meta"]).column("meta")
+    return int(json.loads(metas[-1].as_py())["attempt"]) + 1
 
 
 def _size_mb(root: Path) -> float:

@@ -2,6 +2,7 @@
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -272,3 +273,82 @@ def test_an_image_agent_as_prefix_sees_its_own_frames_while_the_dataset_keeps_it
     assert 1 <= data.meta(0)["prefix_steps"] <= 3
     with pytest.raises(ValueError, match="framed 'squash'; generate with --framing squash"):
         generate(GenerateConfig(out=tmp_path / "c", framing="crop", **cfg))
+
+
+def _file_hashes(root):
+    """sha256 of every dataset file (the staged shards left aside), by relative path."""
+    import hashlib
+
+    return {str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest()
+            for p in sorted(root.rglob("*"))
+            if p.is_file() and "staging" not in p.relative_to(root).parts}
+
+
+def test_a_small_job_is_cut_into_shards_for_the_workers_and_their_count_changes_no_byte(
+        tmp_path):
+    """Without --shard-attempts a 3-episode job makes several shards (the old default put all
+    of it in one 25-attempt shard: one worker busy whatever --workers said); the shard size
+    follows from the episode count alone, so one worker and two write the same bytes."""
+    hashes = {}
+    for workers in (1, 2):
+        root = tmp_path / f"w{workers}"
+        proc = _cli("generate", "--task", TASK, "--episodes", "3", "--out", str(root),
+                    "--image-size", "32", "--no-progress", "--workers", str(workers),
+                    cwd=tmp_path)
+        out, err = proc.communicate(timeout=600)
+        assert proc.returncode == 0, err[-2000:]
+        hashes[workers] = _file_hashes(root)
+        info = json.loads((root / "meta" / "info.json").read_text())
+        assert info["total_episodes"] == 3
+        assert len(info["sandbox"]["shards"]) >= 2, info["sandbox"]["shards"]
+    assert hashes[1] == hashes[2]
+
+
+def test_the_bar_advances_per_episode_and_the_last_line_counts_the_dataset(tmp_path):
+    """With a shard larger than the job (5 attempts for 3 episodes) the bar still moves one
+    episode at a time, and the closing line counts the dataset's episodes and the attempts
+    they took, not the shard's kept episodes."""
+    root = tmp_path / "bar"
+    proc = _cli("generate", "--task", TASK, "--episodes", "3", "--out", str(root),
+                "--image-size", "32", "--shard-attempts", "5", cwd=tmp_path)
+    out, err = proc.communicate(timeout=600)
+    assert proc.returncode == 0, err[-2000:]
+    counts = [int(n) for n in re.findall(r"\| (\d)/3 \[", err)]
+    assert {1, 2, 3} <= set(counts), err[-2000:]
+    assert all(b - a in (0, 1) for a, b in zip(counts, counts[1:])), counts
+    data = SandboxDataset(root)
+    attempts = data.meta(data.num_episodes - 1)["attempt"] + 1
+    line = out.strip().splitlines()[-1]
+    assert line.startswith(f"3 episodes ({data.num_frames} frames) in "), line
+    assert f"from {attempts} attempts ({attempts - 3} failed)" in line, line
+
+
+def test_progress_is_reported_per_attempt_from_the_workers(tmp_path):
+    """``on_progress`` hears every attempt, from worker processes too (two shards of three
+    attempts run side by side): kept rises one episode at a time to the episodes asked for;
+    the report counts the dataset's episodes and the attempts they took."""
+    seen = []
+    info = generate(GenerateConfig(task=TASK, out=tmp_path / "p", episodes=4, workers=2,
+                                   image_size=(32, 32), shard_attempts=3, progress=False),
+                    on_progress=seen.append)
+    kept = [p.kept for p in seen]
+    assert kept[-1] == 4 and all(b - a in (0, 1) for a, b in zip(kept, kept[1:])), kept
+    assert len(seen) >= 4 and seen[-1].attempts >= 4 + seen[-1].failed
+    data = SandboxDataset(tmp_path / "p")
+    report = info["_report"]
+    assert report["kept"] == data.num_episodes == 4
+    assert report["attempts"] == data.meta(3)["attempt"] + 1
+    assert report["failed"] == report["attempts"] - 4
+
+
+def test_a_dataset_is_extended_with_the_shard_size_it_was_started_with(tmp_path):
+    """Without a shard size the run continues a dataset at the one recorded in it (here 2,
+    where 3 episodes on their own would get 1), so extending needs no --shard-attempts."""
+    cfg = dict(task=TASK, out=tmp_path / "x", split="val", image_size=(32, 32),
+               progress=False)
+    generate(GenerateConfig(episodes=2, shard_attempts=2, **cfg))
+    info = generate(GenerateConfig(episodes=3, **cfg))
+    assert info["total_episodes"] == 3
+    assert json.loads((tmp_path / "x" / "generate.json").read_text())["shard_attempts"] == 2
+    with pytest.raises(ValueError, match="other settings"):
+        generate(GenerateConfig(episodes=3, shard_attempts=1, **cfg))
