@@ -1,5 +1,6 @@
 """Dataset generation on real rollouts: resume after a kill, determinism, CLI, loader, inspect."""
 
+import hashlib
 import json
 import os
 import re
@@ -7,6 +8,7 @@ import signal
 import subprocess
 import sys
 import time
+from itertools import pairwise
 from pathlib import Path
 
 import numpy as np
@@ -277,8 +279,6 @@ def test_an_image_agent_as_prefix_sees_its_own_frames_while_the_dataset_keeps_it
 
 def _file_hashes(root):
     """sha256 of every dataset file (the staged shards left aside), by relative path."""
-    import hashlib
-
     return {str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest()
             for p in sorted(root.rglob("*"))
             if p.is_file() and "staging" not in p.relative_to(root).parts}
@@ -295,7 +295,7 @@ def test_a_small_job_is_cut_into_shards_for_the_workers_and_their_count_changes_
         proc = _cli("generate", "--task", TASK, "--episodes", "3", "--out", str(root),
                     "--image-size", "32", "--no-progress", "--workers", str(workers),
                     cwd=tmp_path)
-        out, err = proc.communicate(timeout=600)
+        _, err = proc.communicate(timeout=600)
         assert proc.returncode == 0, err[-2000:]
         hashes[workers] = _file_hashes(root)
         info = json.loads((root / "meta" / "info.json").read_text())
@@ -315,7 +315,7 @@ def test_the_bar_advances_per_episode_and_the_last_line_counts_the_dataset(tmp_p
     assert proc.returncode == 0, err[-2000:]
     counts = [int(n) for n in re.findall(r"\| (\d)/3 \[", err)]
     assert {1, 2, 3} <= set(counts), err[-2000:]
-    assert all(b - a in (0, 1) for a, b in zip(counts, counts[1:])), counts
+    assert all(b - a in (0, 1) for a, b in pairwise(counts)), counts
     data = SandboxDataset(root)
     attempts = data.meta(data.num_episodes - 1)["attempt"] + 1
     line = out.strip().splitlines()[-1]
@@ -332,7 +332,7 @@ def test_progress_is_reported_per_attempt_from_the_workers(tmp_path):
                                    image_size=(32, 32), shard_attempts=3, progress=False),
                     on_progress=seen.append)
     kept = [p.kept for p in seen]
-    assert kept[-1] == 4 and all(b - a in (0, 1) for a, b in zip(kept, kept[1:])), kept
+    assert kept[-1] == 4 and all(b - a in (0, 1) for a, b in pairwise(kept)), kept
     assert len(seen) >= 4 and seen[-1].attempts >= 4 + seen[-1].failed
     data = SandboxDataset(tmp_path / "p")
     report = info["_report"]
