@@ -44,6 +44,7 @@ def plot_goal_distances(runs: dict[str, str | Path], out: str | Path, task: str 
     """``runs`` maps a label to an eval folder. Two panels, the share of episodes whose goal
     distance came under x at their closest and at their end, one curve per run (x in cm,
     up to 40); ``threshold`` (m) draws the task's success threshold."""
+    # matplotlib takes about a second to import: only where a plot is drawn
     import matplotlib
 
     matplotlib.use("Agg")

@@ -23,10 +23,8 @@ import cv2
 import mujoco
 import numpy as np
 
-FRAMINGS = ("squash", "crop")
-DEFAULT_FRAMING = "squash"
-# Datasets and checkpoints from before framing was recorded were rendered with ``crop``.
-LEGACY_FRAMING = "crop"
+from sandbox.framing import (DEFAULT_FRAMING, FRAMINGS, LEGACY_FRAMING,  # noqa: F401
+                             check_framing_name, source_size)
 
 # Mask label of the robot (arm and tool) in object label images; objects take 1..n.
 ROBOT_LABEL = 255
@@ -125,22 +123,3 @@ class Renderer:
         self._renderer.close()
 
 
-def check_framing_name(framing: str) -> str:
-    """``framing`` if it is one of ``FRAMINGS``; else a ValueError naming the valid ones."""
-    if framing not in FRAMINGS:
-        raise ValueError(f"unknown framing {framing!r}; valid: {', '.join(FRAMINGS)}")
-    return framing
-
-
-def source_size(size: tuple[int, int], native: tuple[int, int] | None,
-                framing: str) -> tuple[int, int] | None:
-    """The size to render at for a ``size`` frame of a camera whose own frame is ``native``
-    (None: it has none, so the requested aspect is used): None to render ``size`` directly."""
-    check_framing_name(framing)
-    if framing == "crop" or native is None:
-        return None
-    h, w = size
-    aspect = native[1] / native[0]
-    if abs(w / h - aspect) < 1e-3:
-        return None
-    return (h, round(h * aspect)) if w / h < aspect else (round(w / aspect), w)

@@ -13,6 +13,8 @@ from fractions import Fraction
 from pathlib import Path
 from typing import Iterable, Sequence
 
+import av
+import cv2
 import numpy as np
 
 from sandbox.atomic import atomic_path
@@ -33,8 +35,6 @@ def even_frame(frame: np.ndarray) -> np.ndarray:
 
 def add_caption(frame: np.ndarray, text: str, band_height: int | None = None) -> np.ndarray:
     """``frame`` with a black band underneath holding ``text`` in white (shrunk to fit)."""
-    import cv2
-
     h, w = frame.shape[:2]
     band_h = band_height or max(16, 2 * round(h * 0.06))
     band = np.zeros((band_h, w, 3), dtype=np.uint8)
@@ -55,8 +55,6 @@ def add_caption(frame: np.ndarray, text: str, band_height: int | None = None) ->
 def write_video(path: str | os.PathLike, frames: Iterable[np.ndarray], fps: int = DEFAULT_FPS,
                 caption: str | None = None, crf: int = 23) -> Path:
     """Encode ``frames`` ((H, W, 3) uint8 RGB, all one size) to ``path``; returns the path."""
-    import av
-
     path = Path(path)
     frames = list(frames) if not isinstance(frames, Sequence) else frames
     if len(frames) == 0:

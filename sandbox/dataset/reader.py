@@ -21,6 +21,7 @@ import pyarrow.parquet as pq
 
 from sandbox.dataset.encoding import decode_mask
 from sandbox.dataset.format import CODEBASE_VERSION, EXTRAS_EPISODES_PATH, EXTRAS_PATH
+from sandbox.framing import LEGACY_FRAMING
 
 TOLERANCE_S = 1e-4  # lerobot's default timestamp tolerance
 
@@ -179,9 +180,6 @@ class SandboxDataset:
     def framing(self) -> str:
         """How frames at another aspect than the camera's own were framed
         (``sandbox.render.FRAMINGS``); ``crop`` for datasets from before it was recorded."""
-        # here, not at the top: sandbox.render loads mujoco and picks the GL backend
-        from sandbox.render import LEGACY_FRAMING
-
         return self.info.get("sandbox", {}).get("sandbox", {}).get("framing") or LEGACY_FRAMING
 
     @property
