@@ -1,17 +1,19 @@
-"""Named evaluation grids: a fixed list of tasks, an episode count, and the figures the paper
+"""Named evaluation grids: a fixed list of tasks, an episode count, and the figures a paper
 reports for them, so a results table can put ours beside theirs.
 
-``paper-control`` is the robot-control grid of SlotDiT (Plepi & Behnke): LanguageTable Block-4
-and Block-8 x block-to-block (b2b), block-to-block-relative (b2bR) and
-block-to-relative-location (b2R), and CLIPort put-block-in-bowl (the paper trains and reports
-on seen colours; the unseen-colour cell has no paper figure).
+Suites come from entry points, as tasks do: a package declares
+``[project.entry-points."sandbox.suites"]`` pointing at a function that returns ``Suite``s
+(this project's ``paper-control`` grid lives with its agents, in ``agents.suites``).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from importlib.metadata import entry_points
 
 from sandbox.registry import UnknownNameError
+
+SUITE_GROUP = "sandbox.suites"
 
 
 @dataclass(frozen=True)
@@ -25,28 +27,30 @@ class Suite:
     reference_source: str = ""
 
 
-_LT = ("lt-block4-b2b", "lt-block4-b2bR", "lt-block4-b2R",
-       "lt-block8-b2b", "lt-block8-b2bR", "lt-block8-b2R")
-_PAPER_SLOTDIT = dict(zip(_LT, (74.5, 51.5, 59.0, 24.0, 17.0, 34.0)))
-_PAPER_GT = dict(zip(_LT, (75.0, 72.5, 84.0, 55.0, 53.0, 69.0)))
+_suites: dict[str, Suite] | None = None
 
-SUITES = {
-    "paper-control": Suite(
-        name="paper-control",
-        tasks=(*_LT, "cliport-seen", "cliport-unseen"),
-        episodes=200,
-        description="SlotDiT's robot-control grid: LanguageTable Block-4/8 x b2b, b2bR, b2R "
-                    "(closed loop) and CLIPort put-block-in-bowl seen/unseen (open loop)",
-        reference={
-            "slotdit": {**_PAPER_SLOTDIT, "cliport-seen": 73.0},
-            "gt-slots": {**_PAPER_GT, "cliport-seen": 87.0},
-        },
-        reference_source="SlotDiT (Plepi & Behnke, BMVC 2026), robot-control table",
-    ),
-}
+
+def suites() -> dict[str, Suite]:
+    """All registered suites by name (loaded once from entry points)."""
+    global _suites
+    if _suites is None:
+        found: dict[str, Suite] = {}
+        for ep in entry_points(group=SUITE_GROUP):
+            for suite in ep.load()():
+                if suite.name in found:
+                    raise ValueError(f"suite {suite.name!r} registered twice (by {ep.value})")
+                found[suite.name] = suite
+        _suites = found
+    return _suites
+
+
+def suite_names() -> list[str]:
+    return sorted(suites())
 
 
 def get_suite(name: str) -> Suite:
-    if name not in SUITES:
-        raise UnknownNameError(f"unknown suite {name!r}; valid suites: {', '.join(SUITES)}")
-    return SUITES[name]
+    table = suites()
+    if name not in table:
+        valid = ", ".join(suite_names()) or "none registered"
+        raise UnknownNameError(f"unknown suite {name!r}; valid suites: {valid}")
+    return table[name]
