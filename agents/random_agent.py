@@ -7,8 +7,10 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from sandbox.agent import Agent, AgentFactory
 
-class RandomAgent:
+
+class RandomAgent(Agent):
     def __init__(self, action_space: gym.Space, seed: int) -> None:
         self.action_space = action_space
         self.action_space.seed(seed)
@@ -20,7 +22,14 @@ class RandomAgent:
         return np.asarray(self.action_space.sample())
 
 
-def make_random_agent(env: gym.Env, seed: int, **options: str) -> RandomAgent:
-    if options:
-        raise ValueError(f"the random agent takes no options, got {sorted(options)}")
-    return RandomAgent(env.action_space, seed)
+class RandomAgentFactory(AgentFactory):
+    description = "uniform random actions from the env's action space (seeded)"
+    options = ()
+
+    def __call__(self, env: gym.Env, seed: int, **options: str) -> RandomAgent:
+        self.check_options(options)
+        return RandomAgent(env.action_space, seed)
+
+
+make_random_agent = RandomAgentFactory()
+"""The ``random`` entry point: ``make_random_agent(env, seed)``."""

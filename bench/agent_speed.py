@@ -67,7 +67,7 @@ def one_process(agent_name: str, episodes: int, options: dict[str, str]) -> dict
         result = run_episode(run, env, agent)
         steps += result.steps
         successes += result.success
-        for k, v in agent.timings.seconds.items():
+        for k, v in agent.timings().items():
             stages[k] = stages.get(k, 0.0) + v
     wall = time.perf_counter() - start
     env.close()

@@ -12,10 +12,12 @@ import sys
 from pathlib import Path
 from typing import Sequence
 
-from sandbox.evaluate import TASK_DEFAULT
-from sandbox.registry import UnknownNameError
+from sandbox.evaluate import (TASK_DEFAULT, AgentBuildError, EvalConfig, EvalConfigError,
+                              check_config, evaluate, parse_tasks)
+from sandbox.registry import UnknownNameError, agent_description, agent_names
+from sandbox.registry import tasks as registered_tasks
 from sandbox.render import DEFAULT_FRAMING, FRAMINGS
-
+from sandbox.suites import get_suite, suites
 
 
 def _positive_int(text: str) -> int:
@@ -60,7 +62,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = parser.add_subparsers(dest="command", required=True,
                                 metavar="{list,eval,generate,dataset,plot-distances}")
-    sub.add_parser("list", help="print the registered tasks and agents")
+    sub.add_parser("list", help="print the registered tasks, agents and suites")
 
     ev = sub.add_parser(
         "eval", help="evaluate an agent on tasks (headless), writing results and videos",
@@ -71,7 +73,7 @@ def build_parser() -> argparse.ArgumentParser:
     which.add_argument("--task",
                        help="task name, or several separated by commas (see `sandbox list`)")
     which.add_argument("--suite", help="a named grid of tasks with the paper's figures beside "
-                       "ours: paper-control")
+                       "ours, e.g. paper-control (see `sandbox list`)")
     ev.add_argument("--agent", default="oracle", help="agent name (default: oracle)")
     ev.add_argument("--agent-option", action="append", default=[], metavar="KEY=VALUE",
                     help="an option for the agent's factory (repeatable), e.g. "
@@ -170,7 +172,7 @@ def _square_or_hw(text: str) -> tuple[int, int]:
 
 
 def _generate(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
-    from sandbox.dataset.generator import GenerateConfig, generate
+    from sandbox.dataset.generator import GenerateConfig, generate  # video and parquet stack
 
     try:
         config = GenerateConfig(
@@ -194,7 +196,7 @@ def _generate(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
 
 
 def _dataset(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
-    from sandbox.dataset import inspect
+    from sandbox.dataset import inspect  # video and parquet stack, only for this command
 
     try:
         if args.dataset_command == "info":
@@ -208,7 +210,7 @@ def _dataset(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
 
 
 def _plot_distances(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
-    from sandbox.distance_plot import plot_goal_distances
+    from sandbox.distance_plot import plot_goal_distances  # matplotlib, only for this command
 
     runs = dict(_key_values(args.runs, parser, "plot-distances", "LABEL=FOLDER"))
     try:
@@ -220,16 +222,27 @@ def _plot_distances(args: argparse.Namespace, parser: argparse.ArgumentParser) -
 
 
 def _list() -> int:
-    from sandbox.registry import agent_names, tasks
-
-    table = tasks()
+    """Every task with its description and all its tags, every agent and suite with its
+    description."""
+    table = registered_tasks()
     width = max((len(n) for n in table), default=0)
     print("tasks:")
     for name in sorted(table):
-        print(f"  {name:<{width}}  {table[name].description}".rstrip())
+        spec = table[name]
+        tags = f"  [{', '.join(spec.tags)}]" if spec.tags else ""
+        print(f"  {name:<{width}}  {spec.description}{tags}".rstrip())
+    names = agent_names()
+    width = max((len(n) for n in names), default=0)
     print("agents:")
-    for name in agent_names():
-        print(f"  {name}" + ("  (the task's scripted oracle)" if name == "oracle" else ""))
+    for name in names:
+        print(f"  {name:<{width}}  {agent_description(name)}".rstrip())
+    grids = suites()
+    width = max((len(n) for n in grids), default=0)
+    print("suites:")
+    for name in sorted(grids):
+        grid = grids[name]
+        print(f"  {name:<{width}}  {grid.description} ({len(grid.tasks)} tasks x "
+              f"{grid.episodes} episodes)")
     return 0
 
 
@@ -246,14 +259,9 @@ def _key_values(items: Sequence[str], parser: argparse.ArgumentParser, command: 
 
 
 def _eval(args: argparse.Namespace, argv: Sequence[str], parser: argparse.ArgumentParser) -> int:
-    from sandbox.evaluate import (AgentBuildError, EvalConfig, EvalConfigError, check_config,
-                                  evaluate, parse_tasks)
-
     options = _key_values(args.agent_option, parser, "eval", "--agent-option")
     try:
         if args.suite:
-            from sandbox.suites import get_suite
-
             suite = get_suite(args.suite)
             tasks, episodes = suite.tasks, args.episodes or suite.episodes
         else:

@@ -9,14 +9,14 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Callable
 
 import numpy as np
 
 if TYPE_CHECKING:
     import gymnasium as gym
 
-    from sandbox.registry import Agent
+    from sandbox.agent import Agent
 
 
 @dataclass(frozen=True)
@@ -100,12 +100,14 @@ def instruction_text(value: Any) -> str:
 
 
 def run_episode(spec: EpisodeSpec, env: "gym.Env", agent: "Agent",
-                record_video: bool = False) -> EpisodeResult:
+                record_video: bool = False,
+                on_step: Callable[[int], None] | None = None) -> EpisodeResult:
     """Reset ``env`` with ``spec.seed``, let ``agent`` act until terminated or truncated.
 
     The episode also stops after ``spec.max_steps`` steps if the env's own limit is longer.
     Success is ``info["success"]`` after the last step (after reset if no step was taken).
-    With ``record_video`` the env must have ``render_mode="rgb_array"``.
+    With ``record_video`` the env must have ``render_mode="rgb_array"``. ``on_step(steps)``,
+    if given, is called after each step (for progress; it must not touch the env).
     """
     start = time.perf_counter()
     if record_video:
@@ -132,6 +134,8 @@ def run_episode(spec: EpisodeSpec, env: "gym.Env", agent: "Agent",
             closest = min(closest, info["goal_distance"])
         if frames is not None:
             frames.extend(_frames(env))
+        if on_step is not None:
+            on_step(steps)
     final = info.get("goal_distance")
     return EpisodeResult(
         spec=spec,

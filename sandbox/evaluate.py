@@ -23,6 +23,7 @@ import multiprocessing as mp
 import multiprocessing.util
 import os
 import platform
+import queue as _queue
 import re
 import shlex
 import signal
@@ -30,19 +31,22 @@ import sys
 import threading
 import time
 from dataclasses import dataclass, field, replace
+from functools import partial
 from importlib import metadata as _metadata
 from pathlib import Path
-from typing import Any, Iterator, Sequence
+from typing import Any, Callable, Iterator, Sequence
 
 import numpy as np
+from tqdm import tqdm
 
 import sandbox
 from sandbox.atomic import atomic_path, write_text_atomic
 from sandbox.episode import EpisodeSpec, run_episode
 from sandbox.registry import (NO_PREFERENCE, UnknownNameError, agent_names,
                               agent_observation_framing, agent_observation_size,
-                              agent_provenance, get_task, make_agent)
+                              agent_provenance, check_agent_options, get_task, make_agent)
 from sandbox.render import DEFAULT_FRAMING, check_framing_name
+from sandbox.suites import get_suite
 from sandbox.video import CODEC, DEFAULT_FPS, PIX_FMT, write_video
 from sandbox.wilson import wilson_interval
 
@@ -149,6 +153,11 @@ def check_config(config: EvalConfig) -> None:
         missing = [s.name for s in specs if s.make_oracle is None]
         if missing:
             raise UnknownNameError(f"tasks without a scripted oracle: {', '.join(missing)}")
+    try:  # a wrong --agent-option: refused before any episode runs or any file is written
+        for spec in specs:
+            check_agent_options(config.agent, spec, dict(config.agent_options))
+    except ValueError as e:
+        raise EvalConfigError(str(e)) from e
 
 
 def unbuildable_tasks(config: EvalConfig) -> dict[str, str]:
@@ -164,8 +173,6 @@ def unbuildable_tasks(config: EvalConfig) -> dict[str, str]:
 
 
 def suite_reference(config: EvalConfig) -> dict[str, Any]:
-    from sandbox.suites import get_suite
-
     suite = get_suite(config.suite)
     return {"suite": suite.name, "source": suite.reference_source,
             "paper_pc_success": suite.reference.get(config.agent, {})}
@@ -177,12 +184,33 @@ def video_name(task: str, episode: int, success: bool) -> str:
     return f"{safe}_{episode}_{'success' if success else 'failure'}.mp4"
 
 
+StepReport = Callable[[EpisodeSpec, int], None]
+"""Called as an episode runs: (its spec, the steps it has taken so far)."""
+
+
+class Throttle:
+    """Passes on an episode's first step report, then at most one every ``every`` seconds
+    (so reporting costs a clock read per step)."""
+
+    def __init__(self, report: StepReport, every: float) -> None:
+        self.report, self.every = report, every
+        self._last = -float("inf")
+
+    def __call__(self, spec: EpisodeSpec, steps: int) -> None:
+        now = time.monotonic()
+        if steps == 1 or now - self._last >= self.every:
+            self._last = now
+            self.report(spec, steps)
+
+
 class EpisodeRunner:
     """Runs specs in this process: one env per task (built on first use), a fresh agent per
-    episode, the video written here so frames never cross process boundaries."""
+    episode, the video written here so frames never cross process boundaries. ``on_step``
+    hears of every step of the running episode (``Throttle`` it where that costs)."""
 
-    def __init__(self, config: EvalConfig) -> None:
+    def __init__(self, config: EvalConfig, on_step: StepReport | None = None) -> None:
         self.config = config
+        self.on_step = on_step
         self._envs: dict[str, Any] = {}
 
     def image_size(self, task: str):
@@ -196,13 +224,17 @@ class EpisodeRunner:
                                       f"{task!r}: {type(e).__name__}: {e}") from e
             if wanted is not NO_PREFERENCE:
                 size = wanted
+            elif get_task(task).image_size is not None:
+                size = get_task(task).image_size
         return size
 
     def framing(self, task: str) -> str:
-        """The configured framing, else the one the agent's slot model was trained on."""
+        """The configured framing, else the one the agent's slot model was trained on, else
+        the task's own."""
         if self.config.framing is not None:
             return self.config.framing
-        return agent_observation_framing(self.config.agent, task) or DEFAULT_FRAMING
+        return (agent_observation_framing(self.config.agent, task) or get_task(task).framing
+                or DEFAULT_FRAMING)
 
     def env(self, task: str):
         if task not in self._envs:
@@ -224,31 +256,36 @@ class EpisodeRunner:
                 f"could not build agent {spec.agent!r} for task {spec.task!r}: "
                 f"{type(e).__name__}: {e}"
             ) from e
+        on_step = None if self.on_step is None else partial(self.on_step, spec)
         try:
-            result = run_episode(spec, env, agent, record_video=self.config.video)
+            result = run_episode(spec, env, agent, record_video=self.config.video,
+                                 on_step=on_step)
         finally:
-            if hasattr(agent, "close"):
-                agent.close()
-        agent_s = dict(getattr(getattr(agent, "timings", None), "seconds", {}) or {})
-        settings = getattr(agent, "settings", None)   # the options it ran with, defaults resolved
-        if self.config.video and hasattr(agent, "video_frames"):
+            agent.close()
+        agent_s = dict(agent.timings())
+        settings = agent.settings()   # the options it ran with, defaults resolved
+        if self.config.video:
             result.frames = agent.video_frames(result.frames)  # e.g. slot masks beside frames
         entry = result.record()
         entry["video"] = None
         if self.config.video:
-            name = video_name(spec.task, spec.episode, result.success)
-            out = Path(self.config.out)
-            write_video(out / name, result.frames, fps=getattr(env.unwrapped, "video_fps",
-                                                                DEFAULT_FPS),
-                        caption=result.instruction if self.config.caption else None)
-            stale = out / video_name(spec.task, spec.episode, not result.success)
-            stale.unlink(missing_ok=True)  # from an earlier run into the same folder
-            entry["video"] = name
+            entry["video"] = self.write_video(spec, env, result)
         size = env.unwrapped.image_size
         return {"entry": entry, "wall_s": result.wall_s, "agent_s": agent_s,
                 "image_size": None if size is None else list(size),
                 "framing": env.unwrapped.framing,
                 "agent_settings": None if settings is None else dict(settings)}
+
+    def write_video(self, spec: EpisodeSpec, env, result) -> str:
+        """The episode's mp4 in the out folder (replacing one of the other outcome); its name."""
+        name = video_name(spec.task, spec.episode, result.success)
+        out = Path(self.config.out)
+        write_video(out / name, result.frames, fps=getattr(env.unwrapped, "video_fps",
+                                                            DEFAULT_FPS),
+                    caption=result.instruction if self.config.caption else None)
+        stale = out / video_name(spec.task, spec.episode, not result.success)
+        stale.unlink(missing_ok=True)  # from an earlier run into the same folder
+        return name
 
     def close(self) -> None:
         for env in self._envs.values():
@@ -259,9 +296,20 @@ class EpisodeRunner:
 _RUNNER: EpisodeRunner | None = None
 
 
-def _init_worker(config: EvalConfig) -> None:
+class _QueueReport:
+    """A worker's step reports, sent to the parent through a queue as (task, episode, steps)."""
+
+    def __init__(self, queue) -> None:
+        self.queue = queue
+
+    def __call__(self, spec: EpisodeSpec, steps: int) -> None:
+        self.queue.put((spec.task, spec.episode, steps))
+
+
+def _init_worker(config: EvalConfig, queue=None, every: float = 0.0) -> None:
     global _RUNNER
-    _RUNNER = EpisodeRunner(config)
+    on_step = None if queue is None else Throttle(_QueueReport(queue), every)
+    _RUNNER = EpisodeRunner(config, on_step)
     multiprocessing.util.Finalize(_RUNNER, _RUNNER.close, exitpriority=10)
 
 
@@ -282,10 +330,49 @@ def worker_environ(values: dict[str, str] = WORKER_ENV) -> Iterator[None]:
             os.environ.pop(k, None)
 
 
-def _iter_results(config: EvalConfig, specs: list[EpisodeSpec]) -> Iterator[dict[str, Any]]:
+StepSink = Callable[[str, int, int], None]
+"""Hears (task, episode, steps so far) of running episodes, in the main process."""
+
+
+@contextlib.contextmanager
+def _relay(ctx, on_step: StepSink | None) -> Iterator[Any]:
+    """A queue the workers report steps into and a thread passing them to ``on_step`` (None,
+    and no thread, without ``on_step``); at the block's end the thread has passed them all."""
+    if on_step is None:
+        yield None
+        return
+    queue, stop = ctx.Queue(), threading.Event()
+
+    def drain() -> None:   # until told to stop and nothing is left (this side never writes)
+        while True:
+            try:
+                item = queue.get(timeout=0.1)
+            except _queue.Empty:
+                if stop.is_set():
+                    return
+                continue
+            on_step(*item)
+
+    thread = threading.Thread(target=drain, name="eval-steps", daemon=True)
+    thread.start()
+    try:
+        yield queue
+    finally:
+        stop.set()
+        thread.join(timeout=10)
+        queue.close()
+
+
+def _iter_results(config: EvalConfig, specs: list[EpisodeSpec],
+                  on_step: StepSink | None = None,
+                  every: float = 0.0) -> Iterator[dict[str, Any]]:
+    """Each episode's result as it finishes; ``on_step`` hears the running episodes' steps
+    (each worker's reports at most one every ``every`` seconds after an episode's first)."""
     workers = min(config.workers, len(specs))
     if workers == 1:
-        runner = EpisodeRunner(config)
+        report = None if on_step is None else Throttle(
+            lambda spec, steps: on_step(spec.task, spec.episode, steps), every)
+        runner = EpisodeRunner(config, report)
         try:
             for spec in specs:
                 yield runner(spec)
@@ -295,8 +382,8 @@ def _iter_results(config: EvalConfig, specs: list[EpisodeSpec]) -> Iterator[dict
     ctx = mp.get_context("spawn")
     # Children inherit the environment from their first instruction, before any import; it
     # stays set while the pool lives, in case the pool replaces a worker.
-    with worker_environ(WORKER_ENV), terminate_raises():
-        pool = ctx.Pool(workers, initializer=_init_worker, initargs=(config,))
+    with worker_environ(WORKER_ENV), terminate_raises(), _relay(ctx, on_step) as queue:
+        pool = ctx.Pool(workers, initializer=_init_worker, initargs=(config, queue, every))
         try:
             yield from pool.imap_unordered(_run_in_worker, specs, chunksize=1)
             pool.close()
@@ -324,11 +411,62 @@ def terminate_raises() -> Iterator[None]:
         signal.signal(signal.SIGTERM, previous)
 
 
+class LiveBar:
+    """The progress bar: episodes done and their successes, and in its postfix the running
+    episodes' steps (``running=ep3:17``, episode:steps, one per worker), redrawn as reports
+    come in (from the episode loop here or, through a queue, from the workers)."""
+
+    def __init__(self, bar) -> None:
+        self.bar = bar
+        self.running: dict[tuple[str, int], int] = {}
+        self.finished: set[tuple[str, int]] = set()
+        self.successes = self.done = 0
+        self._lock = threading.Lock()
+
+    def step(self, task: str, episode: int, steps: int) -> None:
+        with self._lock:
+            if (task, episode) not in self.finished:   # a report may trail the result
+                self.running[(task, episode)] = steps
+                self._show(refresh=True)
+
+    def episode_done(self, entry: dict[str, Any]) -> None:
+        with self._lock:
+            key = (entry["task"], entry["episode"])
+            self.finished.add(key)
+            self.running.pop(key, None)
+            self.successes += bool(entry["success"])
+            self.done += 1
+            self._show(refresh=False)
+            self.bar.update(1)
+
+    def _show(self, refresh: bool) -> None:
+        postfix = {"success": f"{self.successes}/{self.done}"}
+        if self.running:
+            running = sorted(self.running.items())
+            postfix["running"] = " ".join(f"ep{e}:{n}" for (_, e), n in running)
+        self.bar.set_postfix(postfix, refresh=refresh)
+
+
+def run_with_progress(config: EvalConfig, specs: list[EpisodeSpec]) -> list[dict[str, Any]]:
+    """Every episode's result (in the order they finished), under a progress bar unless
+    ``config.progress`` is off."""
+    # Redraw at most every 5 s when stderr is a log file rather than a terminal.
+    tty = sys.stderr.isatty()
+    interval = 0.1 if tty else 5.0
+    done: list[dict[str, Any]] = []
+    with tqdm(total=len(specs), unit="ep", desc=f"eval {config.agent}", dynamic_ncols=True,
+              disable=not config.progress, mininterval=interval) as bar:
+        live = LiveBar(bar)
+        on_step = live.step if config.progress else None
+        for item in _iter_results(config, specs, on_step, every=0.5 if tty else interval):
+            done.append(item)
+            live.episode_done(item["entry"])
+    return done
+
+
 def evaluate(config: EvalConfig) -> dict[str, Any]:
     """Run every episode of ``config``, write the outputs into ``config.out``, return the
     results (the content of ``results.json``)."""
-    from tqdm import tqdm
-
     check_config(config)
     out = Path(config.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -337,17 +475,7 @@ def evaluate(config: EvalConfig) -> dict[str, Any]:
     specs = plan_episodes(replace(config, tasks=runnable))
     date = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
     start = time.perf_counter()
-    done: list[dict[str, Any]] = []
-    successes = 0
-    # Redraw at most every 5 s when stderr is a log file rather than a terminal.
-    interval = 0.1 if sys.stderr.isatty() else 5.0
-    with tqdm(total=len(specs), unit="ep", desc=f"eval {config.agent}", dynamic_ncols=True,
-              disable=not config.progress, mininterval=interval) as bar:
-        for item in _iter_results(config, specs):
-            done.append(item)
-            successes += bool(item["entry"]["success"])
-            bar.set_postfix(success=f"{successes}/{len(done)}", refresh=False)
-            bar.update(1)
+    done = run_with_progress(config, specs)
     eval_s = time.perf_counter() - start
 
     order = {task: i for i, task in enumerate(config.tasks)}
@@ -555,10 +683,10 @@ def results_markdown(results: dict[str, Any]) -> str:
 
 
 def write_success_plot(path: Path, results: dict[str, Any]) -> Path:
-    import matplotlib
+    import matplotlib  # heavy: loaded only when a run writes its plot
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # after choosing the headless backend
 
     names = [n for n, a in results["per_task"].items() if not a.get("not_run")]
     aggs = [results["per_task"][n] for n in names]

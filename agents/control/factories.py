@@ -7,12 +7,13 @@
 - ``gt-slots`` / ``gt-slots-state`` / ``gt-slots-readout``: the oracle's true future
   observations instead of SlotDiT.
 
-Each is ``factory(env, seed, **options)``; options (from ``sandbox eval --agent-option``)
-override ``ControlConfig`` fields, e.g. ``sampling_steps=10``, ``execute=4`` or ``device=cuda``
-(SlotDiT samples on that GPU; the slot model, readout and IDM stay on the CPU). Each factory
-also has ``observation_size(task_name)``: the camera size its slot model was trained on, or
-None when it needs no image, which the evaluator uses unless ``--image-size`` is given, and
-``observation_framing(task_name)``: how those frames were framed (unless ``--framing``).
+Each is an ``AgentFactory`` (``sandbox.agent``), ``factory(env, seed, **options)``; options
+(from ``sandbox eval --agent-option``) override ``ControlConfig`` fields, which start from the
+task's planning loop (``TaskSpec.default_config()``), e.g. ``sampling_steps=10``, ``execute=4``
+or ``device=cuda`` (SlotDiT samples on that GPU; the slot model, readout and IDM stay on the
+CPU). Each factory also answers ``observation_size(task)``: the camera size its slot model was
+trained on, or None when it needs no image, which the evaluator uses unless ``--image-size`` is
+given, and ``observation_framing(task)``: how those frames were framed (unless ``--framing``).
 """
 
 from __future__ import annotations
@@ -29,15 +30,11 @@ from agents.control.observers import (CLIPortStateObserver, ImageObserver, Reado
                                       StateObserver)
 from agents.control.slotdit_agent import ControlConfig, SlotDiTAgent
 from agents.slotdit import cliport_state
-
-# CLIPort: the paper generates 70 frames, its videos' length of one pick-and-place; the
-# sandbox records 31-50 frames a pick-and-place (20 Hz of simulated time, median 40), so 50
-# future frames reach the settled place of the longest one.
-DEFAULTS = {"language_table": ControlConfig(mode="closed", horizon=9, execute=9),
-            "cliport": ControlConfig(mode="open", horizon=50, execute=1)}
+from sandbox.agent import AgentFactory
+from sandbox.registry import TaskSpec, get_task
 
 
-def control_config(family: str, options: dict[str, Any]) -> ControlConfig:
+def control_config(task: TaskSpec, options: dict[str, Any]) -> ControlConfig:
     valid = {f.name: f.type for f in fields(ControlConfig)}
     unknown = sorted(set(options) - set(valid))
     if unknown:
@@ -48,7 +45,7 @@ def control_config(family: str, options: dict[str, Any]) -> ControlConfig:
                 None if str(v).lower() == "none" else
                 float(v) if k in ("guidance_scale", "ensemble_decay") else int(v))
             for k, v in options.items()}
-    return replace(DEFAULTS[family], **cast)
+    return replace(ControlConfig(**task.default_config()), **cast)
 
 
 # Loaded once per process and shared by the episodes' agents (they keep their own state).
@@ -150,14 +147,13 @@ def _check_same_latents(a: dict[str, Any], b: dict[str, Any], what: str) -> None
 
 def _build(name: str, env, seed: int, options: dict[str, Any], ground_truth: bool):
     family = task_family(env.unwrapped.task.name)
-    cfg = control_config(family, options)
+    cfg = control_config(get_task(env.unwrapped.task.name), options)
     folders = resolve(name, family)
     idm = _idm(folders["idm"])
     idm_spec = _read_latents(folders["idm"])
     observer = _observer(folders, idm_spec, seed, cfg, ground_truth)
     if ground_truth:
         from agents.control.gt_slots import GTSlotsAgent
-        from sandbox.registry import get_task
 
         oracle = get_task(env.unwrapped.task.name).make_oracle
         size = getattr(observer, "image_size", None)
@@ -195,8 +191,6 @@ def _framing_for(name: str, task_name: str) -> str | None:
 @lru_cache(maxsize=16)
 def _scene_objects(task_name: str) -> tuple[str, ...]:
     """The objects a task's episodes may put on the table (empty if the task does not say)."""
-    from sandbox.registry import get_task
-
     env = get_task(task_name).make_env(image_size=None)
     try:
         return tuple(getattr(env.unwrapped.task, "scene_blocks", ()))
@@ -225,20 +219,40 @@ def _provenance(name: str, task_name: str) -> dict[str, Any]:
     return out
 
 
-def _factory(name: str, ground_truth: bool):
-    def factory(env, seed: int, **options: Any):
-        return _build(name, env, seed, options, ground_truth)
+class _ControlFactory(AgentFactory):
+    """One of the SlotDiT pipeline's agents, by its checkpoint-index name."""
 
-    factory.__name__ = f"make_{name.replace('-', '_')}_agent"
-    factory.observation_size = lambda task_name: _size_for(name, task_name)
-    factory.observation_framing = lambda task_name: _framing_for(name, task_name)
-    factory.provenance = lambda task_name: _provenance(name, task_name)
-    return factory
+    options = tuple(f.name for f in fields(ControlConfig))
+
+    def __init__(self, name: str, ground_truth: bool, description: str) -> None:
+        self.name, self.ground_truth, self.description = name, ground_truth, description
+
+    def __call__(self, env, seed: int, **options: Any):
+        return _build(self.name, env, seed, options, self.ground_truth)
+
+    def observation_size(self, task: TaskSpec):
+        return _size_for(self.name, task.name)
+
+    def observation_framing(self, task: TaskSpec) -> str | None:
+        return _framing_for(self.name, task.name)
+
+    def provenance(self, task: TaskSpec) -> dict[str, Any]:
+        return _provenance(self.name, task.name)
 
 
-make_slotdit_agent = _factory("slotdit", ground_truth=False)
-make_slotdit_state_agent = _factory("slotdit-state", ground_truth=False)
-make_gt_slots_agent = _factory("gt-slots", ground_truth=True)
-make_gt_slots_state_agent = _factory("gt-slots-state", ground_truth=True)
-make_slotdit_readout_agent = _factory("slotdit-readout", ground_truth=False)
-make_gt_slots_readout_agent = _factory("gt-slots-readout", ground_truth=True)
+def _factory(name: str, ground_truth: bool, description: str) -> _ControlFactory:
+    return _ControlFactory(name, ground_truth, description)
+
+
+make_slotdit_agent = _factory("slotdit", False, "image slots of the shipped slot model, "
+                              "SlotDiT on them, the IDM")
+make_slotdit_state_agent = _factory("slotdit-state", False, "the SlotDiT pipeline on "
+                                    "privileged state slots")
+make_gt_slots_agent = _factory("gt-slots", True, "the oracle's true future image slots "
+                               "instead of SlotDiT, then the IDM (the upper bound)")
+make_gt_slots_state_agent = _factory("gt-slots-state", True, "the oracle's true future state "
+                                     "slots instead of SlotDiT, then the IDM")
+make_slotdit_readout_agent = _factory("slotdit-readout", False, "image slots read out to "
+                                      "object states, then the state SlotDiT and IDM")
+make_gt_slots_readout_agent = _factory("gt-slots-readout", True, "image slots read out to "
+                                       "object states, the oracle's future instead of SlotDiT")

@@ -22,9 +22,10 @@ import torch
 from agents.control.observers import Observer, peek
 from agents.control.slotdit_agent import (ControlConfig, Timings, agent_settings, clip_deltas,
                                          slot_video)
+from sandbox.agent import Agent
 
 
-class GTSlotsAgent:
+class GTSlotsAgent(Agent):
     def __init__(self, env, observer: Observer, idm, make_oracle, seed: int,
                  cfg: ControlConfig = ControlConfig(), image_size=None) -> None:
         from sandbox.env import TabletopEnv
@@ -40,7 +41,7 @@ class GTSlotsAgent:
         self.oracle = make_oracle(self.shadow, seed)
         self.observer, self.idm, self.cfg = observer, idm.eval(), cfg
         self.action_space = env.action_space
-        self.timings = Timings(("oracle", "encode", "idm"))
+        self.stage_timings = Timings(("oracle", "encode", "idm"))
         self.current: torch.Tensor | None = None
         self.slot_history: list[torch.Tensor] = []
         self.plans: list[torch.Tensor] = []
@@ -48,9 +49,11 @@ class GTSlotsAgent:
         self._queue: list[np.ndarray] = []
         self._fresh = False
 
-    @property
     def settings(self) -> dict[str, Any]:
         return agent_settings(self.cfg, self.observer)
+
+    def timings(self) -> dict[str, float]:
+        return self.stage_timings.seconds
 
     def reset(self, obs: dict[str, Any], info: dict[str, Any]) -> None:
         seed = self.env.episode_seed
@@ -72,7 +75,7 @@ class GTSlotsAgent:
             start = time.perf_counter()
             self.current = self.observer.observe(obs)
             self.slot_history.append(self.current)
-            self.timings.add("encode", start)
+            self.stage_timings.add("encode", start)
         self._fresh = False
         if not self._queue:
             self._queue = self.look_ahead()
@@ -91,10 +94,10 @@ class GTSlotsAgent:
             future_obs.append(obs)
             if terminated:
                 break
-        self.timings.add("oracle", start)
+        self.stage_timings.add("oracle", start)
         start = time.perf_counter()
         future = peek(self.observer, future_obs)
-        self.timings.add("encode", start)
+        self.stage_timings.add("encode", start)
         self.plans.append(future)
         self.plan_starts.append(len(self.slot_history) - 1)
         start = time.perf_counter()
@@ -104,7 +107,7 @@ class GTSlotsAgent:
             seq = torch.cat([self.current[None], future])
             actions = self.idm(torch.stack([seq[:-1], seq[1:]], 1))[:, 0][: self.cfg.execute]
         out = clip_deltas(actions.double().numpy(), self.action_space, self.cfg.mode)
-        self.timings.add("idm", start)
+        self.stage_timings.add("idm", start)
         return [a.astype(np.float32) for a in out]
 
     def video_frames(self, frames: list[np.ndarray]) -> list[np.ndarray]:

@@ -50,6 +50,7 @@ import torch
 
 from agents.control.observers import Observer, check_encoding
 from agents.slotdit.diffusion import SCHEDULES
+from sandbox.agent import Agent
 from sandbox.episode import instruction_text
 
 
@@ -140,7 +141,7 @@ class Timings:
         self.calls[stage] += 1
 
 
-class SlotDiTAgent:
+class SlotDiTAgent(Agent):
     """Plans in slot space with a ``Predictor`` and acts through an ``InverseDynamics``."""
 
     def __init__(self, observer: Observer, predictor, idm, action_space, seed: int,
@@ -162,7 +163,7 @@ class SlotDiTAgent:
                              f"they agree")
         self.seed = int(seed)
         self.generator = torch.Generator()
-        self.timings = Timings()
+        self.stage_timings = Timings()
         self.slot_history: list[torch.Tensor] = []   # observed slots, one per observation
         self.plans: list[torch.Tensor] = []          # generated future slots, one per plan
         self.plan_starts: list[int] = []             # the observation index each plan began at
@@ -171,9 +172,11 @@ class SlotDiTAgent:
         self._instruction = ""
         self._observed_first = False
 
-    @property
     def settings(self) -> dict[str, Any]:
         return agent_settings(self.cfg, self.observer, self.predictor)
+
+    def timings(self) -> dict[str, float]:
+        return self.stage_timings.seconds
 
     # -- Agent protocol ----------------------------------------------------------------------
     def reset(self, obs: dict[str, Any], info: dict[str, Any]) -> None:
@@ -183,14 +186,14 @@ class SlotDiTAgent:
         self.plan_actions = []
         start = time.perf_counter()
         self.slot_history.append(self.observer.reset(obs, info))
-        self.timings.add("encode", start)
+        self.stage_timings.add("encode", start)
         self._observed_first = True
 
     def act(self, obs: dict[str, Any]) -> np.ndarray:
         if not self._observed_first:
             start = time.perf_counter()
             self.slot_history.append(self.observer.observe(obs))
-            self.timings.add("encode", start)
+            self.stage_timings.add("encode", start)
         self._observed_first = False
         if not self._queue:
             self._queue = self.plan(torch.stack(self.slot_history[-self.cfg.context:]))
@@ -219,7 +222,7 @@ class SlotDiTAgent:
         """The IDM's action from the observed slots (S, D) to the planned next ones (S, D)."""
         start = time.perf_counter()
         action = self.idm(torch.stack([observed, planned])[None])[0, 0].double().numpy()
-        self.timings.add("idm", start)
+        self.stage_timings.add("idm", start)
         return self._clip(action).astype(np.float32)
 
     def _clip(self, actions: np.ndarray) -> np.ndarray:
@@ -238,7 +241,7 @@ class SlotDiTAgent:
         futures = self.predictor.rollout(context[None].expand(n, *context.shape),
                                          self.generated, [self._instruction] * n,
                                          self.cfg.guidance_scale, self.generator)  # (N, H, S, D)
-        self.timings.add("sample", start)
+        self.stage_timings.add("sample", start)
         start = time.perf_counter()
         if self.cfg.mode == "open":
             pairs = torch.stack([current.expand_as(futures[:, -1]), futures[:, -1]], 1)
@@ -247,13 +250,13 @@ class SlotDiTAgent:
             whole = moving_average(plan_actions(self.idm, current, futures),
                                    self.cfg.smooth)                      # (N, H, A)
             actions = whole[:, : self.cfg.execute]
-        self.timings.add("idm", start)
+        self.stage_timings.add("idm", start)
         start = time.perf_counter()
         best = int(pick_candidates(self.predictor, self.cfg.select,
                                    context[None].expand(n, *context.shape), futures,
                                    actions[None], [self._instruction] * n, self.generator)[0])
         if self.cfg.select == "text" and n > 1:          # the text evidence: more DiT calls
-            self.timings.add("sample", start)
+            self.stage_timings.add("sample", start)
         self.plans.append(futures[best])
         self.plan_starts.append(len(self.slot_history) - 1)
         if self.cfg.mode == "closed":

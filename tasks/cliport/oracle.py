@@ -13,11 +13,12 @@ from typing import Any
 
 import numpy as np
 
+from sandbox.agent import Agent
 from tasks.cliport.objects import BLOCK_SIZE_M, BOWL_FLOOR_M
 from tasks.cliport.rewards import POS_EPS
 
 
-class PutBlockInBowlOracle:
+class PutBlockInBowlOracle(Agent):
     def __init__(self, env, seed: int = 0) -> None:
         self.env = env.unwrapped
         self.task = self.env.task

@@ -13,6 +13,9 @@ from functools import partial
 import gymnasium as gym
 
 from sandbox.registry import TaskSpec
+from sandbox.render import DEFAULT_FRAMING
+from tasks.language_table.env import IMAGE_SIZE, make_env
+from tasks.language_table.oracle import PushOracle
 
 FAMILIES = ("b2b", "b2bR", "b2R", "b2abs", "separate", "point")
 BLOCK_SET_NAMES = ("block4", "block8", "nchoosek")
@@ -21,6 +24,9 @@ FAMILY_TITLES = {"b2b": "block to block", "b2bR": "block to a side of a block",
                  "separate": "separate a block from its group", "point": "point at a block"}
 TRAIN_FAMILIES = ("b2b",)
 UNSEEN_TEMPLATE_FAMILIES = ("b2bR", "b2R")
+FAMILY = "language_table"
+AGENT_DEFAULTS = {"mode": "closed", "horizon": 9, "execute": 9}
+"""A planning agent's loop here: closed loop, plans of 9 steps, all 9 executed (the paper's)."""
 
 
 def distribution(blocks: str, family: str, split: str) -> tuple[str, ...]:
@@ -34,19 +40,16 @@ def distribution(blocks: str, family: str, split: str) -> tuple[str, ...]:
         tags.append("train")
     return tuple(tags)
 
+
 if "LanguageTable-v0" not in gym.registry:
     gym.register(id="LanguageTable-v0", entry_point="tasks.language_table.env:make_env")
 
 
 def _make_env(blocks: str, family: str, split: str, **kwargs):
-    from tasks.language_table.env import make_env
-
     return make_env(blocks=blocks, task=family, split=split, **kwargs)
 
 
-def _make_oracle(env, seed: int, **options):
-    from tasks.language_table.oracle import PushOracle
-
+def _make_oracle(env, seed: int, **options) -> PushOracle:
     return PushOracle(env, seed=seed, **options)
 
 
@@ -66,6 +69,7 @@ def task_specs() -> list[TaskSpec]:
                     make_oracle=_make_oracle, oracle_options=("speed", "clearance"),
                     description=f"LanguageTable {scenes}: {FAMILY_TITLES[family]}"
                                 + (f" [{', '.join(where)}]" if where else ""),
-                    tags=tags,
+                    tags=tags, family=FAMILY, image_size=IMAGE_SIZE,
+                    framing=DEFAULT_FRAMING, agent_defaults=AGENT_DEFAULTS,
                 ))
     return specs

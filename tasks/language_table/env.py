@@ -6,11 +6,12 @@ from sandbox.env import TabletopEnv
 from sandbox.render import DEFAULT_FRAMING
 from tasks.language_table.task import LanguageTableTask
 
+IMAGE_SIZE = (180, 320)   # the original's observation frames
 MAX_EPISODE_STEPS = 200  # the original's evaluation cap (it ran up to 201 steps; we stop at 200)
 
 
 def make_env(blocks: str = "block4", task: str = "b2b", split: str = "train",
-             render_mode: str | None = None, image_size: tuple[int, int] | None = (180, 320),
+             render_mode: str | None = None, image_size: tuple[int, int] | None = IMAGE_SIZE,
              render_size: tuple[int, int] | None = None, camera: str | None = None,
              max_episode_steps: int = MAX_EPISODE_STEPS,
              framing: str = DEFAULT_FRAMING) -> TabletopEnv:

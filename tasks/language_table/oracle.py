@@ -37,6 +37,7 @@ from typing import Any
 
 import numpy as np
 
+from sandbox.agent import Agent
 from tasks.language_table import board
 from tasks.language_table.blocks import footprint_polygon
 from tasks.language_table.path_planning import Circle, GridPlanner, next_waypoint, rotate2, unit
@@ -124,7 +125,7 @@ def bounding_radius(block: str) -> float:
     return float(np.max(np.linalg.norm(footprint_polygon(block), axis=1)))
 
 
-class PushOracle:
+class PushOracle(Agent):
     """Scripted expert: ``act(obs)`` returns the next 2-D effector-target delta."""
 
     def __init__(self, env, seed: int = 0, speed: str = "fast",

@@ -267,7 +267,7 @@ def test_bad_agent_options_are_named(checkpoints, monkeypatch):
     assert agent.predictor.diffusion.cfg.schedule == "full"          # the checkpoint's
     with pytest.raises(ValueError, match="schedule must be one of full, pyramid"):
         make_agent("slotdit-state", spec, env, 0, {"schedule": "causal"})
-    assert agent.predictor.device.type == "cpu" and agent.settings["device"] == "cpu"
+    assert agent.predictor.device.type == "cpu" and agent.settings()["device"] == "cpu"
     with pytest.raises(ValueError, match="the agent option device must be one of auto, cpu, cuda"):
         make_agent("slotdit-state", spec, env, 0, {"device": "gpu"})
     if not torch.cuda.is_available():
@@ -515,7 +515,7 @@ def test_window_encoding_encodes_the_newest_frames_as_one_clip(checkpoints, monk
                                                      "encode_window": "2"})
         observer = agent.observer
         assert (observer.encode, observer.window) == ("window", 2)
-        assert agent.settings["encode"] == "window" and agent.settings["encode_window"] == 2
+        assert agent.settings()["encode"] == "window" and agent.settings()["encode_window"] == 2
         frames = [env.reset(seed=task_episode_seed(0, TASK, 0))[0]]
         for _ in range(3):
             frames.append(env.step(np.array([0.02, 0.0], np.float32))[0])

@@ -112,3 +112,34 @@ def test_oracle_options_are_checked_against_the_task():
     cp = registry.get_task("cliport-seen-train")
     with pytest.raises(ValueError, match="its options: none"):
         registry.make_agent("oracle", cp, cp.make_env(image_size=None), 0, {"speed": "original"})
+
+
+def test_every_task_says_its_family_and_defaults():
+    import dataclasses
+
+    for name in NAMES:
+        spec = registry.get_task(name)
+        assert spec.family in ("language_table", "cliport") and spec.family in spec.tags, name
+        assert spec.image_size is not None and spec.default_config()["mode"] in ("closed", "open")
+    lt, cp = registry.get_task("lt-block8-b2R"), registry.get_task("cliport-seen-val")
+    assert lt.default_config() == {"mode": "closed", "horizon": 9, "execute": 9}
+    assert cp.default_config() == {"mode": "open", "horizon": 50, "execute": 1}
+    assert (lt.image_size, lt.framing, cp.image_size) == ((180, 320), "squash", (336, 336))
+    mine = lt.default_config()
+    mine["horizon"] = 1                                  # a fresh copy each call
+    assert lt.default_config()["horizon"] == 9
+    assert len({lt, cp, registry.get_task("lt-block8-b2R")}) == 2     # hashable, frozen
+    with pytest.raises(TypeError):
+        lt.agent_defaults["horizon"] = 1
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        lt.family = "cliport"
+
+
+@pytest.mark.parametrize("name", ["lt-block4-b2b", "cliport-seen"])
+def test_a_task_builds_its_default_image_size(name):
+    spec = registry.get_task(name)
+    env = spec.make_env()
+    try:
+        assert env.observation_space["rgb"].shape == (*spec.image_size, 3)
+    finally:
+        env.close()
