@@ -64,6 +64,32 @@ def build_parser() -> argparse.ArgumentParser:
                                 metavar="{list,eval,generate,dataset,plot-distances}")
     sub.add_parser("list", help="print the registered tasks, agents and suites")
 
+    _add_eval(sub)
+    _add_generate(sub)
+    ds = sub.add_parser("dataset", help="inspect a generated dataset")
+    ds_sub = ds.add_subparsers(dest="dataset_command", required=True, metavar="{info,show}")
+    info = ds_sub.add_parser("info", help="counts, tasks, instruction histogram, sizes")
+    info.add_argument("path", type=Path)
+    show = ds_sub.add_parser("show", help="an episode as mp4 and a contact sheet with masks")
+    show.add_argument("path", type=Path)
+    show.add_argument("--episode", type=_non_negative_int, default=0)
+    show.add_argument("--out", type=Path, default=None,
+                      help="output folder (default: PATH/inspect)")
+
+    pd = sub.add_parser(
+        "plot-distances", help="how near several eval runs' episodes came to their goals",
+        description="The share of episodes whose goal distance came under x, at their closest "
+        "and at their end, one curve per `sandbox eval` folder.")
+    pd.add_argument("runs", nargs="+", metavar="LABEL=FOLDER", help="an eval run's --out")
+    pd.add_argument("--out", type=Path, required=True, help="the PNG to write")
+    pd.add_argument("--task", default=None, help="the task, when a run has several")
+    pd.add_argument("--threshold", type=float, default=None, metavar="M",
+                    help="draw the task's success threshold (m), e.g. 0.05 for block2block")
+    pd.add_argument("--title", default="")
+    return parser
+
+
+def _add_eval(sub) -> None:
     ev = sub.add_parser(
         "eval", help="evaluate an agent on tasks (headless), writing results and videos",
         description="Run episodes 0..N-1 of each task with seeds derived from (--seed, task, "
@@ -99,6 +125,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="add the instruction as a caption band under the videos")
     ev.add_argument("--no-progress", action="store_true", help="hide the progress bar")
 
+
+def _add_generate(sub) -> None:
     gen = sub.add_parser(
         "generate", help="generate a dataset of successful oracle episodes (LeRobot v3.0)",
         description="Roll out the task's scripted oracle and keep successful episodes, in "
@@ -136,28 +164,6 @@ def build_parser() -> argparse.ArgumentParser:
                           "the original oracle's speed caps; speed=slow: a quarter of the "
                           "default's; default speed=fast)")
     gen.add_argument("--no-progress", action="store_true", help="hide the progress bar")
-
-    ds = sub.add_parser("dataset", help="inspect a generated dataset")
-    ds_sub = ds.add_subparsers(dest="dataset_command", required=True, metavar="{info,show}")
-    info = ds_sub.add_parser("info", help="counts, tasks, instruction histogram, sizes")
-    info.add_argument("path", type=Path)
-    show = ds_sub.add_parser("show", help="an episode as mp4 and a contact sheet with masks")
-    show.add_argument("path", type=Path)
-    show.add_argument("--episode", type=_non_negative_int, default=0)
-    show.add_argument("--out", type=Path, default=None,
-                      help="output folder (default: PATH/inspect)")
-
-    pd = sub.add_parser(
-        "plot-distances", help="how near several eval runs' episodes came to their goals",
-        description="The share of episodes whose goal distance came under x, at their closest "
-        "and at their end, one curve per `sandbox eval` folder.")
-    pd.add_argument("runs", nargs="+", metavar="LABEL=FOLDER", help="an eval run's --out")
-    pd.add_argument("--out", type=Path, required=True, help="the PNG to write")
-    pd.add_argument("--task", default=None, help="the task, when a run has several")
-    pd.add_argument("--threshold", type=float, default=None, metavar="M",
-                    help="draw the task's success threshold (m), e.g. 0.05 for block2block")
-    pd.add_argument("--title", default="")
-    return parser
 
 
 def _square_or_hw(text: str) -> tuple[int, int]:
@@ -272,8 +278,8 @@ def _eval(args: argparse.Namespace, argv: Sequence[str], parser: argparse.Argume
         tasks=tasks, out=args.out, agent=args.agent, episodes=episodes,
         seed=args.seed, workers=args.workers, max_steps=args.max_steps,
         image_size=args.image_size, framing=args.framing, video=not args.no_video,
-        caption=args.caption, progress=not args.no_progress, agent_options=options, suite=args.suite,
-        argv=tuple(argv),
+        caption=args.caption, progress=not args.no_progress, agent_options=options,
+        suite=args.suite, argv=tuple(argv),
     )
     try:
         check_config(config)

@@ -586,6 +586,13 @@ def run_metadata(config: EvalConfig, date: str, eval_s: float, done: list[dict[s
     }
 
 
+def _size_text(size: Any) -> str:
+    """``default``, ``180x320`` or ``none``."""
+    if isinstance(size, str):
+        return size
+    return "x".join(map(str, size)) if size else "none"
+
+
 def _pct(x: float) -> str:
     return f"{100.0 * x:.1f}%"
 
@@ -615,7 +622,7 @@ def results_markdown(results: dict[str, Any]) -> str:
         "",
         f"- tasks: {len(meta['tasks'])}, episodes per task: {meta['episodes_per_task']}, "
         f"base seed: {meta['base_seed']}, max steps: {meta['max_steps']}",
-        f"- image size: {size if isinstance(size, str) else 'x'.join(map(str, size)) if size else 'none'}, "
+        f"- image size: {_size_text(size)}, "
         f"GL backend: {meta['gl_backend']}, workers: {meta['workers']}",
         f"- date: {meta['date']}, wall time: {meta['eval_s']:.1f} s, versions: "
         + ", ".join(f"{k} {v}" for k, v in meta["versions"].items() if v),

@@ -4,6 +4,7 @@ plugins, suites and descriptions from entry points, progress within episodes."""
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 import textwrap
@@ -147,7 +148,7 @@ def test_a_plain_function_factory_still_works(tmp_path):
     plugin = tmp_path / "plugin"
     plugin.mkdir()
     _plain_plugin(plugin)
-    env = {**__import__("os").environ, "PYTHONPATH": f"{plugin}:{ROOT}"}
+    env = {**os.environ, "PYTHONPATH": f"{plugin}:{ROOT}"}
     listed = sandbox_cli("list", cwd=tmp_path, env=env)
     assert listed.returncode == 0, listed.stderr
     assert any(line.split()[:1] == ["still"] and "Stands still: a plain-function plugin." in line
