@@ -12,10 +12,12 @@ import sys
 from pathlib import Path
 from typing import Sequence
 
-from sandbox.evaluate import TASK_DEFAULT
-from sandbox.registry import UnknownNameError
+from sandbox.evaluate import (TASK_DEFAULT, AgentBuildError, EvalConfig, EvalConfigError,
+                              check_config, evaluate, parse_tasks)
+from sandbox.registry import UnknownNameError, agent_description, agent_names
+from sandbox.registry import tasks as registered_tasks
 from sandbox.render import DEFAULT_FRAMING, FRAMINGS
-
+from sandbox.suites import get_suite, suites
 
 
 def _positive_int(text: str) -> int:
@@ -60,8 +62,34 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = parser.add_subparsers(dest="command", required=True,
                                 metavar="{list,eval,generate,dataset,plot-distances}")
-    sub.add_parser("list", help="print the registered tasks and agents")
+    sub.add_parser("list", help="print the registered tasks, agents and suites")
 
+    _add_eval(sub)
+    _add_generate(sub)
+    ds = sub.add_parser("dataset", help="inspect a generated dataset")
+    ds_sub = ds.add_subparsers(dest="dataset_command", required=True, metavar="{info,show}")
+    info = ds_sub.add_parser("info", help="counts, tasks, instruction histogram, sizes")
+    info.add_argument("path", type=Path)
+    show = ds_sub.add_parser("show", help="an episode as mp4 and a contact sheet with masks")
+    show.add_argument("path", type=Path)
+    show.add_argument("--episode", type=_non_negative_int, default=0)
+    show.add_argument("--out", type=Path, default=None,
+                      help="output folder (default: PATH/inspect)")
+
+    pd = sub.add_parser(
+        "plot-distances", help="how near several eval runs' episodes came to their goals",
+        description="The share of episodes whose goal distance came under x, at their closest "
+        "and at their end, one curve per `sandbox eval` folder.")
+    pd.add_argument("runs", nargs="+", metavar="LABEL=FOLDER", help="an eval run's --out")
+    pd.add_argument("--out", type=Path, required=True, help="the PNG to write")
+    pd.add_argument("--task", default=None, help="the task, when a run has several")
+    pd.add_argument("--threshold", type=float, default=None, metavar="M",
+                    help="draw the task's success threshold (m), e.g. 0.05 for block2block")
+    pd.add_argument("--title", default="")
+    return parser
+
+
+def _add_eval(sub) -> None:
     ev = sub.add_parser(
         "eval", help="evaluate an agent on tasks (headless), writing results and videos",
         description="Run episodes 0..N-1 of each task with seeds derived from (--seed, task, "
@@ -71,7 +99,7 @@ def build_parser() -> argparse.ArgumentParser:
     which.add_argument("--task",
                        help="task name, or several separated by commas (see `sandbox list`)")
     which.add_argument("--suite", help="a named grid of tasks with the paper's figures beside "
-                       "ours: paper-control")
+                       "ours, e.g. paper-control (see `sandbox list`)")
     ev.add_argument("--agent", default="oracle", help="agent name (default: oracle)")
     ev.add_argument("--agent-option", action="append", default=[], metavar="KEY=VALUE",
                     help="an option for the agent's factory (repeatable), e.g. "
@@ -97,6 +125,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="add the instruction as a caption band under the videos")
     ev.add_argument("--no-progress", action="store_true", help="hide the progress bar")
 
+
+def _add_generate(sub) -> None:
     gen = sub.add_parser(
         "generate", help="generate a dataset of successful oracle episodes (LeRobot v3.0)",
         description="Roll out the task's scripted oracle and keep successful episodes, in "
@@ -137,28 +167,6 @@ def build_parser() -> argparse.ArgumentParser:
                           "default's; default speed=fast)")
     gen.add_argument("--no-progress", action="store_true", help="hide the progress bar")
 
-    ds = sub.add_parser("dataset", help="inspect a generated dataset")
-    ds_sub = ds.add_subparsers(dest="dataset_command", required=True, metavar="{info,show}")
-    info = ds_sub.add_parser("info", help="counts, tasks, instruction histogram, sizes")
-    info.add_argument("path", type=Path)
-    show = ds_sub.add_parser("show", help="an episode as mp4 and a contact sheet with masks")
-    show.add_argument("path", type=Path)
-    show.add_argument("--episode", type=_non_negative_int, default=0)
-    show.add_argument("--out", type=Path, default=None,
-                      help="output folder (default: PATH/inspect)")
-
-    pd = sub.add_parser(
-        "plot-distances", help="how near several eval runs' episodes came to their goals",
-        description="The share of episodes whose goal distance came under x, at their closest "
-        "and at their end, one curve per `sandbox eval` folder.")
-    pd.add_argument("runs", nargs="+", metavar="LABEL=FOLDER", help="an eval run's --out")
-    pd.add_argument("--out", type=Path, required=True, help="the PNG to write")
-    pd.add_argument("--task", default=None, help="the task, when a run has several")
-    pd.add_argument("--threshold", type=float, default=None, metavar="M",
-                    help="draw the task's success threshold (m), e.g. 0.05 for block2block")
-    pd.add_argument("--title", default="")
-    return parser
-
 
 def _square_or_hw(text: str) -> tuple[int, int]:
     """``224`` (square) or ``HxW``."""
@@ -172,7 +180,7 @@ def _square_or_hw(text: str) -> tuple[int, int]:
 
 
 def _generate(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
-    from sandbox.dataset.generator import GenerateConfig, generate
+    from sandbox.dataset.generator import GenerateConfig, generate  # video and parquet stack
 
     try:
         config = GenerateConfig(
@@ -196,7 +204,7 @@ def _generate(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
 
 
 def _dataset(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
-    from sandbox.dataset import inspect
+    from sandbox.dataset import inspect  # video and parquet stack, only for this command
 
     try:
         if args.dataset_command == "info":
@@ -210,7 +218,7 @@ def _dataset(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
 
 
 def _plot_distances(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
-    from sandbox.distance_plot import plot_goal_distances
+    from sandbox.distance_plot import plot_goal_distances  # matplotlib, only for this command
 
     runs = dict(_key_values(args.runs, parser, "plot-distances", "LABEL=FOLDER"))
     try:
@@ -222,16 +230,27 @@ def _plot_distances(args: argparse.Namespace, parser: argparse.ArgumentParser) -
 
 
 def _list() -> int:
-    from sandbox.registry import agent_names, tasks
-
-    table = tasks()
+    """Every task with its description and all its tags, every agent and suite with its
+    description."""
+    table = registered_tasks()
     width = max((len(n) for n in table), default=0)
     print("tasks:")
     for name in sorted(table):
-        print(f"  {name:<{width}}  {table[name].description}".rstrip())
+        spec = table[name]
+        tags = f"  [{', '.join(spec.tags)}]" if spec.tags else ""
+        print(f"  {name:<{width}}  {spec.description}{tags}".rstrip())
+    names = agent_names()
+    width = max((len(n) for n in names), default=0)
     print("agents:")
-    for name in agent_names():
-        print(f"  {name}" + ("  (the task's scripted oracle)" if name == "oracle" else ""))
+    for name in names:
+        print(f"  {name:<{width}}  {agent_description(name)}".rstrip())
+    grids = suites()
+    width = max((len(n) for n in grids), default=0)
+    print("suites:")
+    for name in sorted(grids):
+        grid = grids[name]
+        print(f"  {name:<{width}}  {grid.description} ({len(grid.tasks)} tasks x "
+              f"{grid.episodes} episodes)")
     return 0
 
 
@@ -248,14 +267,9 @@ def _key_values(items: Sequence[str], parser: argparse.ArgumentParser, command: 
 
 
 def _eval(args: argparse.Namespace, argv: Sequence[str], parser: argparse.ArgumentParser) -> int:
-    from sandbox.evaluate import (AgentBuildError, EvalConfig, EvalConfigError, check_config,
-                                  evaluate, parse_tasks)
-
     options = _key_values(args.agent_option, parser, "eval", "--agent-option")
     try:
         if args.suite:
-            from sandbox.suites import get_suite
-
             suite = get_suite(args.suite)
             tasks, episodes = suite.tasks, args.episodes or suite.episodes
         else:
@@ -266,8 +280,8 @@ def _eval(args: argparse.Namespace, argv: Sequence[str], parser: argparse.Argume
         tasks=tasks, out=args.out, agent=args.agent, episodes=episodes,
         seed=args.seed, workers=args.workers, max_steps=args.max_steps,
         image_size=args.image_size, framing=args.framing, video=not args.no_video,
-        caption=args.caption, progress=not args.no_progress, agent_options=options, suite=args.suite,
-        argv=tuple(argv),
+        caption=args.caption, progress=not args.no_progress, agent_options=options,
+        suite=args.suite, argv=tuple(argv),
     )
     try:
         check_config(config)
