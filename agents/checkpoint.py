@@ -32,6 +32,7 @@ import torch
 from safetensors.torch import load_file, save_file
 
 from sandbox.atomic import atomic_path, write_text_atomic
+from sandbox.registry import get_task
 from sandbox.render import LEGACY_FRAMING
 
 if TYPE_CHECKING:
@@ -198,9 +199,9 @@ def checkpoint_root() -> Path:
 
 
 def task_family(task_name: str) -> str:
-    """``language_table`` or ``cliport``, from a registry or task name (``lt-...``,
-    ``cliport-...``)."""
-    return "cliport" if task_name.startswith("cliport") else "language_table"
+    """The environment family (``TaskSpec.family``, e.g. ``language_table``, ``cliport``) of a
+    registered task, e.g. the one a checkpoint's data came from."""
+    return get_task(task_name).family
 
 
 def read_manifest(folder: Path) -> dict[str, Any]:

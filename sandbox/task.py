@@ -72,6 +72,11 @@ class Task(ABC):
         robot = getattr(self, "robot", None)
         return robot.geoms(model) if robot is not None else np.zeros(0, dtype=int)
 
+    def scene_objects(self) -> tuple[str, ...]:
+        """The names of the objects this task's episodes may put on the scene, where it has a
+        fixed set (LanguageTable's block set); empty where objects vary (the default)."""
+        return ()
+
     def info(self) -> dict[str, Any]:
         """JSON-serialisable facts about the current episode (targets, chosen blocks)."""
         return {}

@@ -3,7 +3,7 @@
 - ``slotdit``: image slots of the shipped slot model, SlotDiT on them, the IDM;
 - ``slotdit-state``: the same pipeline on privileged state slots;
 - ``slotdit-readout``: the state-slot pipeline from the camera: image slots read out to object
-  states (``agents.slots.readout``), then the state SlotDiT and IDM;
+  states (``agents.readout``), then the state SlotDiT and IDM;
 - ``gt-slots`` / ``gt-slots-state`` / ``gt-slots-readout``: the oracle's true future
   observations instead of SlotDiT.
 
@@ -23,13 +23,18 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
-from agents.checkpoint import CheckpointError, weights_digest
-from agents.checkpoint import (framing, image_size, read_manifest, resolve,
-                                        task_family)
+from agents import cliport_state
+from agents.checkpoint import (CheckpointError, framing, image_size, read_config, read_manifest,
+                               resolve, weights_digest)
 from agents.control.observers import (CLIPortStateObserver, ImageObserver, ReadoutObserver,
                                       StateObserver)
+from agents.control.gt_slots import GTSlotsAgent
 from agents.control.slotdit_agent import ControlConfig, SlotDiTAgent
-from agents import cliport_state
+from agents.device import resolve as resolve_device
+from agents.idm.train import load_idm
+from agents.readout.model import load_readout
+from agents.slotdit.predictor import load_predictor
+from agents.slots.train import load_model
 from sandbox.agent import AgentFactory
 from sandbox.registry import TaskSpec, get_task
 
@@ -51,31 +56,22 @@ def control_config(task: TaskSpec, options: dict[str, Any]) -> ControlConfig:
 # Loaded once per process and shared by the episodes' agents (they keep their own state).
 @lru_cache(maxsize=8)
 def _slot_model(folder: Path):
-    from agents.slots.train import load_model
-
     return load_model(folder)
 
 
 @lru_cache(maxsize=8)
 def _idm(folder: Path):
-    from agents.idm.train import load_idm
-
     return load_idm(folder)
 
 
 @lru_cache(maxsize=8)
 def _predictor(folder: Path, sampling_steps: int | None, guidance: str | None,
                schedule: str | None, device: str = "cpu"):
-    from agents.device import resolve
-    from agents.slotdit.predictor import load_predictor
-
-    return load_predictor(folder, sampling_steps, guidance, schedule).to(resolve(device))
+    return load_predictor(folder, sampling_steps, guidance, schedule).to(resolve_device(device))
 
 
 @lru_cache(maxsize=8)
 def _readout(folder: Path):
-    from agents.readout.model import load_readout
-
     return load_readout(folder)
 
 
@@ -146,18 +142,15 @@ def _check_same_latents(a: dict[str, Any], b: dict[str, Any], what: str) -> None
 
 
 def _build(name: str, env, seed: int, options: dict[str, Any], ground_truth: bool):
-    family = task_family(env.unwrapped.task.name)
-    cfg = control_config(get_task(env.unwrapped.task.name), options)
-    folders = resolve(name, family)
+    task = get_task(env.unwrapped.task.name)
+    cfg = control_config(task, options)
+    folders = resolve(name, task.family)
     idm = _idm(folders["idm"])
     idm_spec = _read_latents(folders["idm"])
     observer = _observer(folders, idm_spec, seed, cfg, ground_truth)
     if ground_truth:
-        from agents.control.gt_slots import GTSlotsAgent
-
-        oracle = get_task(env.unwrapped.task.name).make_oracle
-        size = getattr(observer, "image_size", None)
-        return GTSlotsAgent(env, observer, idm, oracle, seed, cfg, image_size=size)
+        return GTSlotsAgent(env, observer, idm, task.make_oracle, seed, cfg,
+                            image_size=observer.image_size)
     predictor = _predictor(folders["predictor"], cfg.sampling_steps, cfg.guidance,
                            cfg.schedule, cfg.device)
     _check_same_latents(predictor.spec, idm_spec, name)
@@ -166,52 +159,50 @@ def _build(name: str, env, seed: int, options: dict[str, Any], ground_truth: boo
 
 @lru_cache(maxsize=8)
 def _read_latents(folder: Path) -> dict[str, Any]:
-    from agents.checkpoint import read_config
-
     return read_config(folder, "idm").get("latents", {})
 
 
-def _size_for(name: str, task_name: str):
-    folders = resolve(name, task_family(task_name))
+def _size_for(name: str, task: TaskSpec):
+    folders = resolve(name, task.family)
     latents = _read_latents(folders["idm"])
     if latents.get("representation") == "state":
-        _check_state_names(latents, task_name)
+        _check_state_names(latents, task)
         if "readout" not in folders:
             return None
     return image_size(folders["slots"])
 
 
-def _framing_for(name: str, task_name: str) -> str | None:
+def _framing_for(name: str, task: TaskSpec) -> str | None:
     """The framing of the frames the agent's slot model was trained on; None without one."""
-    if _size_for(name, task_name) is None:
+    if _size_for(name, task) is None:
         return None
-    return framing(resolve(name, task_family(task_name))["slots"])
+    return framing(resolve(name, task.family)["slots"])
 
 
 @lru_cache(maxsize=16)
-def _scene_objects(task_name: str) -> tuple[str, ...]:
-    """The objects a task's episodes may put on the table (empty if the task does not say)."""
-    env = get_task(task_name).make_env(image_size=None)
+def _scene_objects(task: TaskSpec) -> tuple[str, ...]:
+    """The objects a task's episodes may put on the table (``Task.scene_objects``)."""
+    env = task.make_env(image_size=None)
     try:
-        return tuple(getattr(env.unwrapped.task, "scene_blocks", ()))
+        return env.unwrapped.task.scene_objects()
     finally:
         env.close()
 
 
-def _check_state_names(latents: dict[str, Any], task_name: str) -> None:
+def _check_state_names(latents: dict[str, Any], task: TaskSpec) -> None:
     """A state-slot checkpoint has one slot per object it was trained on: refuse a task whose
     scenes hold others (e.g. a Block-4 checkpoint on Block-8) before any episode runs."""
-    unknown = sorted(set(_scene_objects(task_name)) - set(latents.get("names", ())))
+    unknown = sorted(set(_scene_objects(task)) - set(latents.get("names", ())))
     if unknown:
         raise CheckpointError(f"the state-slot checkpoint was trained on {latents.get('names')};"
-                              f" {task_name} also has {unknown}")
+                              f" {task.name} also has {unknown}")
 
 
-def _provenance(name: str, task_name: str) -> dict[str, Any]:
+def _provenance(name: str, task: TaskSpec) -> dict[str, Any]:
     """Each checkpoint the agent loads: its folder, the task it was trained on, its trained
     steps and a hash of its weights."""
     out = {}
-    for role, folder in resolve(name, task_family(task_name)).items():
+    for role, folder in resolve(name, task.family).items():
         manifest = read_manifest(folder)
         out[role] = {"folder": str(folder), "task": manifest.get("task"),
                      "trained_steps": manifest.get("trained_steps"),
@@ -231,13 +222,13 @@ class _ControlFactory(AgentFactory):
         return _build(self.name, env, seed, options, self.ground_truth)
 
     def observation_size(self, task: TaskSpec):
-        return _size_for(self.name, task.name)
+        return _size_for(self.name, task)
 
     def observation_framing(self, task: TaskSpec) -> str | None:
-        return _framing_for(self.name, task.name)
+        return _framing_for(self.name, task)
 
     def provenance(self, task: TaskSpec) -> dict[str, Any]:
-        return _provenance(self.name, task.name)
+        return _provenance(self.name, task)
 
 
 def _factory(name: str, ground_truth: bool, description: str) -> _ControlFactory:

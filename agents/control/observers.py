@@ -28,6 +28,11 @@ class ObservationError(ValueError):
 
 
 class Observer(Protocol):
+    """Turns observations into the slots (S, D) the agent plans in; ``image_size``: the camera
+    frame size it reads (None: it reads no image)."""
+
+    image_size: tuple[int, int] | None
+
     def reset(self, obs: dict[str, Any], info: dict[str, Any]) -> torch.Tensor: ...
 
     def observe(self, obs: dict[str, Any]) -> torch.Tensor: ...
@@ -51,6 +56,7 @@ class StateObserver:
     """Privileged state -> state slots ``[x, y, cos yaw, sin yaw, one-hot name]``."""
 
     needs_image = False
+    image_size = None
 
     def __init__(self, names: list[str], num_slots: int) -> None:
         self.names, self.num_slots = list(names), int(num_slots)
@@ -77,6 +83,7 @@ class CLIPortStateObserver:
     reset (the objects' initial position), as the dataset's latents have them."""
 
     needs_image = False
+    image_size = None
 
     def __init__(self, num_slots: int) -> None:
         self.num_slots = int(num_slots)

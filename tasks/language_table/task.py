@@ -77,6 +77,9 @@ class LanguageTableTask(Task):
     def replica(self) -> "LanguageTableTask":
         return LanguageTableTask(blocks=self.block_set, task=self.family, split=self.split)
 
+    def scene_objects(self) -> tuple[str, ...]:
+        return self.scene_blocks
+
     def build(self, max_render_size: tuple[int, int]) -> mujoco.MjSpec:
         return language_table_scene(self.robot, self.scene_blocks, max_render_size)
 
