@@ -48,7 +48,7 @@ def plot_goal_distances(runs: dict[str, str | Path], out: str | Path, task: str 
     import matplotlib
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # after choosing the headless backend
 
     if not runs:
         raise ValueError("plot_goal_distances needs at least one run")

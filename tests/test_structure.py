@@ -26,8 +26,14 @@ def _modules() -> dict[str, ast.Module]:
 
 
 def _imports(tree: ast.Module) -> set[str]:
+    """The modules ``tree`` imports when it runs (``if TYPE_CHECKING:`` blocks left out)."""
+    typing_only = {id(n) for block in ast.walk(tree) if isinstance(block, ast.If)
+                   and "TYPE_CHECKING" in ast.unparse(block.test)
+                   for n in ast.walk(block)}
     found = set()
     for node in ast.walk(tree):
+        if id(node) in typing_only:
+            continue
         if isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
             found.add(node.module)
             found.update(f"{node.module}.{a.name}" for a in node.names)
@@ -80,7 +86,8 @@ def test_no_function_is_longer_than_a_screen():
 
 def test_imports_inside_functions_are_only_optional_heavy_ones_with_a_reason():
     """An import made inside a function hides a dependency; the only ones allowed are of
-    optional or slow-to-import libraries, each with a comment on the line above it."""
+    optional or slow-to-import libraries, each with its reason in a comment (on its line or
+    the line above its block of imports)."""
     hidden = []
     for m, tree in _modules().items():
         path = ROOT / Path(*m.split("."))
@@ -94,6 +101,6 @@ def test_imports_inside_functions_are_only_optional_heavy_ones_with_a_reason():
                     i = node.lineno - 2              # over the block of imports it is in
                     while i > 0 and lines[i].strip().startswith(("import ", "from ")):
                         i -= 1
-                    if not lines[i].strip().startswith("#"):
+                    if "#" not in lines[node.lineno - 1] and not lines[i].strip().startswith("#"):
                         hidden.append(f"{m}:{node.lineno} {lines[node.lineno - 1].strip()}")
     assert not hidden, hidden

@@ -20,16 +20,20 @@ import numpy as np
 import torch
 
 from agents.control.observers import Observer, peek
-from agents.control.slotdit_agent import (ControlConfig, Timings, agent_settings, clip_deltas,
-                                         slot_video)
+from agents.control.slotdit_agent import (
+    ControlConfig,
+    Timings,
+    agent_settings,
+    clip_deltas,
+    slot_video,
+)
 from sandbox.agent import Agent
+from sandbox.env import TabletopEnv
 
 
 class GTSlotsAgent(Agent):
     def __init__(self, env, observer: Observer, idm, make_oracle, seed: int,
                  cfg: ControlConfig = ControlConfig(), image_size=None) -> None:
-        from sandbox.env import TabletopEnv
-
         if idm.pairing["pairs"] == "first_ahead":
             raise ValueError("gt-slots reads (current, settled) pairs; this IDM was trained on "
                              f"(first, {idm.pairing['ahead']} frames later) pairs, for "

@@ -49,10 +49,11 @@ import numpy as np
 import torch
 
 from agents.control.observers import Observer, check_encoding
+from agents.control.video import mask_panels, side_by_side
+from agents.device import resolve
 from agents.slotdit.diffusion import SCHEDULES
 from sandbox.agent import Agent
 from sandbox.episode import instruction_text
-
 
 PLAN_NOISE = ("fresh", "fixed")
 SELECT = ("medoid", "text")
@@ -110,8 +111,6 @@ class ControlConfig:
         if self.ensemble > 1 and (self.mode != "closed" or self.track):
             raise ValueError("ensemble averages closed-loop plans' actions; it needs "
                              "mode='closed' and track=0")
-        from agents.device import resolve
-
         resolve(self.device, "the agent option device")
 
 
@@ -332,8 +331,6 @@ def slot_video(observer, frames, observed, plans, starts) -> list[np.ndarray]:
     model = getattr(observer, "model", None)
     if model is None or not frames or not observed:
         return frames
-    from agents.control.video import mask_panels, side_by_side
-
     n = min(len(frames), len(observed))
     seen = mask_panels(model, torch.stack(observed[:n]), frames[:n])
     if plans is None:                      # nothing predicted in slot space
