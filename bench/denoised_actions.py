@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from agents.control.slotdit_agent import plan_actions
+from agents.control.agent import plan_actions
 from agents.idm.train import load_idm
 from agents.latents import Latents
 from agents.slotdit.predictor import TextCache, load_predictor

@@ -29,7 +29,8 @@ from agents.checkpoint import (CheckpointError, framing, image_size, read_config
 from agents.control.observers import (CLIPortStateObserver, ImageObserver, ReadoutObserver,
                                       StateObserver)
 from agents.control.gt_slots import GTSlotsAgent
-from agents.control.slotdit_agent import ControlConfig, SlotDiTAgent
+from agents.control.agent import ControlConfig, SlotDiTAgent
+from agents.control.experimental import ExperimentalConfig, ExperimentalSlotDiTAgent
 from agents.device import resolve as resolve_device
 from agents.idm.train import load_idm
 from agents.readout.model import load_readout
@@ -39,8 +40,10 @@ from sandbox.agent import AgentFactory
 from sandbox.registry import TaskSpec, get_task
 
 
-def control_config(task: TaskSpec, options: dict[str, Any]) -> ControlConfig:
-    valid = {f.name: f.type for f in fields(ControlConfig)}
+def control_config(task: TaskSpec, options: dict[str, Any]) -> ExperimentalConfig:
+    """The agent's options: the task's planning loop (``TaskSpec.default_config()``) with the
+    user's ``--agent-option`` strings cast to the fields' types; unknown names are refused."""
+    valid = {f.name: f.type for f in fields(ExperimentalConfig)}
     unknown = sorted(set(options) - set(valid))
     if unknown:
         raise ValueError(f"unknown agent options {unknown}; valid: {', '.join(valid)}")
@@ -50,7 +53,12 @@ def control_config(task: TaskSpec, options: dict[str, Any]) -> ControlConfig:
                 None if str(v).lower() == "none" else
                 float(v) if k in ("guidance_scale", "ensemble_decay") else int(v))
             for k, v in options.items()}
-    return replace(ControlConfig(**task.default_config()), **cast)
+    return replace(ExperimentalConfig(**task.default_config()), **cast)
+
+
+def paper_config(cfg: ExperimentalConfig) -> ControlConfig:
+    """The options of the paper's loop in ``cfg`` (the experimental ones left out)."""
+    return ControlConfig(**{f.name: getattr(cfg, f.name) for f in fields(ControlConfig)})
 
 
 # Loaded once per process and shared by the episodes' agents (they keep their own state).
@@ -149,12 +157,17 @@ def _build(name: str, env, seed: int, options: dict[str, Any], ground_truth: boo
     idm_spec = _read_latents(folders["idm"])
     observer = _observer(folders, idm_spec, seed, cfg, ground_truth)
     if ground_truth:
-        return GTSlotsAgent(env, observer, idm, task.make_oracle, seed, cfg,
+        if cfg.experimental:
+            raise ValueError(f"{name} acts on the oracle's true futures; the experimental "
+                             f"planning options apply to SlotDiT's plans")
+        return GTSlotsAgent(env, observer, idm, task.make_oracle, seed, paper_config(cfg),
                             image_size=observer.image_size)
     predictor = _predictor(folders["predictor"], cfg.sampling_steps, cfg.guidance,
                            cfg.schedule, cfg.device)
     _check_same_latents(predictor.spec, idm_spec, name)
-    return SlotDiTAgent(observer, predictor, idm, env.action_space, seed, cfg)
+    if cfg.experimental:                          # agents.control.experimental
+        return ExperimentalSlotDiTAgent(observer, predictor, idm, env.action_space, seed, cfg)
+    return SlotDiTAgent(observer, predictor, idm, env.action_space, seed, paper_config(cfg))
 
 
 @lru_cache(maxsize=8)
@@ -213,7 +226,7 @@ def _provenance(name: str, task: TaskSpec) -> dict[str, Any]:
 class _ControlFactory(AgentFactory):
     """One of the SlotDiT pipeline's agents, by its checkpoint-index name."""
 
-    options = tuple(f.name for f in fields(ControlConfig))
+    options = tuple(f.name for f in fields(ExperimentalConfig))
 
     def __init__(self, name: str, ground_truth: bool, description: str) -> None:
         self.name, self.ground_truth, self.description = name, ground_truth, description

@@ -20,7 +20,7 @@ import numpy as np
 import torch
 
 from agents.control.observers import Observer, peek
-from agents.control.slotdit_agent import (
+from agents.control.agent import (
     ControlConfig,
     Timings,
     agent_settings,

@@ -32,6 +32,7 @@ class Observer(Protocol):
     frame size it reads (None: it reads no image)."""
 
     image_size: tuple[int, int] | None
+    encoding: str | None          # how image slots are encoded (ENCODINGS); None: state slots
 
     def reset(self, obs: dict[str, Any], info: dict[str, Any]) -> torch.Tensor: ...
 
@@ -57,6 +58,7 @@ class StateObserver:
 
     needs_image = False
     image_size = None
+    encoding = None
 
     def __init__(self, names: list[str], num_slots: int) -> None:
         self.names, self.num_slots = list(names), int(num_slots)
@@ -84,6 +86,7 @@ class CLIPortStateObserver:
 
     needs_image = False
     image_size = None
+    encoding = None
 
     def __init__(self, num_slots: int) -> None:
         self.num_slots = int(num_slots)
@@ -167,6 +170,10 @@ class ImageObserver:
         self.features: list[torch.Tensor] = []      # the window's frames' encoder features
         self.generator = torch.Generator()
 
+    @property
+    def encoding(self) -> str:
+        return self.encode
+
     def reset(self, obs: dict[str, Any], info: dict[str, Any]) -> torch.Tensor:
         self.prev, self.features = None, []
         self.generator.manual_seed(self.seed)
@@ -224,6 +231,10 @@ class ReadoutObserver:
     @property
     def image_size(self) -> tuple[int, int] | None:
         return self.image.image_size
+
+    @property
+    def encoding(self) -> str:
+        return self.image.encode
 
     def reset(self, obs: dict[str, Any], info: dict[str, Any]) -> torch.Tensor:
         self.objects = objects_on_table(info, self.names, self.num_slots)

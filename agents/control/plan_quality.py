@@ -28,7 +28,8 @@ import torch
 import torch.nn.functional as F
 
 from agents.checkpoint import CheckpointError
-from agents.control.slotdit_agent import SELECT, pick_candidates, plan_actions
+from agents.control.agent import plan_actions
+from agents.control.experimental import SELECT, pick_candidates
 from agents.latents import Latents
 from agents.readout.model import position_errors
 

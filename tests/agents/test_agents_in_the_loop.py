@@ -22,6 +22,7 @@ from agents.slotdit.train import TrainConfig, train_slotdit
 from agents.slots.encode import encode_slots
 from agents.slots.train import load_model, train_slots
 from agents.state_slots import state_slots
+from agents.control.video import HEADER
 from sandbox import cli
 from sandbox.evaluate import task_episode_seed
 from sandbox.registry import get_task, make_agent
@@ -128,10 +129,10 @@ def test_each_agent_runs_an_episode_through_the_cli(agent, checkpoints, tmp_path
 
     with av.open(str(out / entry["video"])) as video:
         frame = next(video.decode(video=0))
-    if image_agent:                           # camera | observed slot masks | predicted masks
-        assert frame.height == 96 and frame.width > 2 * 96
-    elif from_camera:                         # camera | the masks of the slots it read
-        assert frame.height == 96 and 96 + 100 < frame.width < 96 + 200     # one ~122 px panel
+    if image_agent:                  # titles over camera | observed slot masks | predicted masks
+        assert frame.height == 96 + HEADER and frame.width > 2 * 96
+    elif from_camera:                # titles over camera | the masks of the slots it read
+        assert frame.height == 96 + HEADER and 96 + 100 < frame.width < 96 + 200  # a ~122 px panel
     else:
         assert (frame.height, frame.width) == (180, 320)
 
@@ -307,12 +308,12 @@ def _steps(env, steps, **options):
 
 
 def test_candidates_act_on_the_medoid_plan(checkpoints, monkeypatch):
-    from agents.control.slotdit_agent import ControlConfig, medoid
+    from agents.control.experimental import ExperimentalConfig, medoid
 
     assert medoid(torch.tensor([[[0.0]], [[1.0]], [[10.0]]])) == 1
     assert medoid(torch.zeros(1, 9, 2)) == 0
     with pytest.raises(ValueError, match="candidates must be at least 1"):
-        ControlConfig(candidates=0)
+        ExperimentalConfig(candidates=0)
     monkeypatch.setenv(ENV_VAR, str(checkpoints))
     env = get_task(TASK).make_env(image_size=None)
     plans = {}
@@ -339,10 +340,10 @@ def test_candidates_act_on_the_medoid_plan(checkpoints, monkeypatch):
 
 def test_text_selection_acts_on_the_plan_the_instruction_explains_best(checkpoints,
                                                                        monkeypatch):
-    from agents.control.slotdit_agent import ControlConfig
+    from agents.control.experimental import ExperimentalConfig
 
     with pytest.raises(ValueError, match="select must be one of medoid, text"):
-        ControlConfig(select="best")
+        ExperimentalConfig(select="best")
     monkeypatch.setenv(ENV_VAR, str(checkpoints))
     env = get_task(TASK).make_env(image_size=None)
     agent, (first, *rest) = _first_plan(env, candidates="4", select="text")
@@ -359,10 +360,10 @@ def test_text_selection_acts_on_the_plan_the_instruction_explains_best(checkpoin
 
 
 def test_tracking_acts_from_the_observed_slots_to_the_plans_next(checkpoints, monkeypatch):
-    from agents.control.slotdit_agent import ControlConfig
+    from agents.control.experimental import ExperimentalConfig
 
     with pytest.raises(ValueError, match="track must be 0 or 1"):
-        ControlConfig(track=2)
+        ExperimentalConfig(track=2)
     monkeypatch.setenv(ENV_VAR, str(checkpoints))
     env = get_task(TASK).make_env(image_size=None)
     runs = {}
@@ -384,7 +385,7 @@ def test_tracking_acts_from_the_observed_slots_to_the_plans_next(checkpoints, mo
 
 
 def test_smoothing_averages_the_plans_neighbouring_actions(checkpoints, monkeypatch):
-    from agents.control.slotdit_agent import ControlConfig, moving_average
+    from agents.control.experimental import ExperimentalConfig, moving_average
 
     a = torch.arange(5.0).view(1, 5, 1) ** 2                 # 0 1 4 9 16
     assert torch.allclose(moving_average(a, 3)[0, :, 0],
@@ -392,7 +393,7 @@ def test_smoothing_averages_the_plans_neighbouring_actions(checkpoints, monkeypa
     assert torch.equal(moving_average(a, 1), a)
     for bad in (0, 2):
         with pytest.raises(ValueError, match="smooth must be an odd number of steps"):
-            ControlConfig(smooth=bad)
+            ExperimentalConfig(smooth=bad)
     monkeypatch.setenv(ENV_VAR, str(checkpoints))
     env = get_task(TASK).make_env(image_size=None)
     queues = {}
@@ -412,14 +413,14 @@ def test_smoothing_averages_the_plans_neighbouring_actions(checkpoints, monkeypa
 
 def test_ensembling_averages_the_overlapping_plans_actions_for_each_step(checkpoints,
                                                                          monkeypatch):
-    from agents.control.slotdit_agent import ControlConfig
+    from agents.control.experimental import ExperimentalConfig
 
     for bad, message in (({"ensemble": 0}, "ensemble must be at least 1"),
                          ({"ensemble_decay": -1.0}, "ensemble_decay must be >= 0"),
                          ({"ensemble": 2, "track": 1}, "needs mode='closed' and track=0"),
                          ({"ensemble": 2, "mode": "open"}, "needs mode='closed' and track=0")):
         with pytest.raises(ValueError, match=message):
-            ControlConfig(**bad)
+            ExperimentalConfig(**bad)
     monkeypatch.setenv(ENV_VAR, str(checkpoints))
     env = get_task(TASK).make_env(image_size=None)
     runs = {}
@@ -443,10 +444,10 @@ def test_ensembling_averages_the_overlapping_plans_actions_for_each_step(checkpo
 
 def test_fixed_plan_noise_gives_the_same_plan_for_the_same_observation(checkpoints,
                                                                        monkeypatch):
-    from agents.control.slotdit_agent import ControlConfig
+    from agents.control.experimental import ExperimentalConfig
 
     with pytest.raises(ValueError, match="plan_noise must be one of fresh, fixed"):
-        ControlConfig(plan_noise="warm")
+        ExperimentalConfig(plan_noise="warm")
     monkeypatch.setenv(ENV_VAR, str(checkpoints))
     spec = get_task(TASK)
     env = spec.make_env(image_size=None)
@@ -466,7 +467,7 @@ def test_fixed_plan_noise_gives_the_same_plan_for_the_same_observation(checkpoin
 
 
 def test_fresh_encoding_observes_each_frame_from_the_initial_slots(checkpoints, monkeypatch):
-    from agents.control.slotdit_agent import ControlConfig
+    from agents.control.agent import ControlConfig
 
     with pytest.raises(ValueError, match="encode must be one of recurrent, fresh, window"):
         ControlConfig(encode="sideways")
@@ -554,5 +555,24 @@ def test_a_predictor_and_idm_of_other_encodings_are_refused(checkpoints, tmp_pat
             make_agent("slotdit", get_task(TASK), env, seed=0)
         # gt-slots has no predictor: it observes as its IDM's latents were encoded
         assert make_agent("gt-slots", get_task(TASK), env, seed=0).observer.encode == "fresh"
+    finally:
+        env.close()
+
+
+def test_the_papers_loop_runs_unless_an_experimental_option_is_given(checkpoints, monkeypatch):
+    from agents.control.agent import SlotDiTAgent
+    from agents.control.experimental import ExperimentalSlotDiTAgent
+
+    monkeypatch.setenv(ENV_VAR, str(checkpoints))
+    task = get_task(TASK)
+    env = task.make_env(image_size=None)
+    try:
+        plain = make_agent("slotdit-state", task, env, 0, {"execute": "3"})
+        tried = make_agent("slotdit-state", task, env, 0, {"candidates": "2"})
+        assert type(plain) is SlotDiTAgent and type(tried) is ExperimentalSlotDiTAgent
+        assert "candidates" not in plain.settings() and plain.settings()["execute"] == 3
+        assert tried.settings()["candidates"] == 2
+        with pytest.raises(ValueError, match="experimental planning options"):
+            make_agent("gt-slots-state", task, env, 0, {"smooth": "3"})
     finally:
         env.close()

@@ -185,7 +185,7 @@ def test_the_open_loop_agent_refuses_an_idm_that_reads_another_reach(cliport_dat
                                                                      tmp_path):
     """An IDM of (first, N frames later) pairs reads only plans whose last frame is N ahead:
     generated sets times the predictor's frame stride (4 here)."""
-    from agents.control.slotdit_agent import ControlConfig, SlotDiTAgent
+    from agents.control.agent import ControlConfig, SlotDiTAgent
     from agents.idm.train import load_idm
     from agents.slotdit.predictor import load_predictor
 
