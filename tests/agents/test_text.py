@@ -293,3 +293,16 @@ def test_make_text_encoder_kinds():
     assert isinstance(enc, WordText) and enc.config()["kind"] == "words"
     with pytest.raises(ValueError, match=r"clip.*minilm.*t5.*words"):
         make_text_encoder("clip")
+
+
+def test_building_the_minilm_encoder_draws_no_progress_bar_into_the_evals():
+    """transformers draws a "Loading weights" bar while it loads; inside `sandbox eval` it
+    would cut into the evaluation's own bar."""
+    import subprocess
+    import sys
+
+    run = subprocess.run([sys.executable, "-c", "from agents.slotdit.text import "
+                          "make_text_encoder; make_text_encoder('minilm')"],
+                         capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stderr[-2000:]
+    assert "Loading weights" not in run.stderr and "it/s" not in run.stderr, run.stderr[-2000:]
