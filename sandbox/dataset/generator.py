@@ -38,7 +38,7 @@ import numpy as np
 import pyarrow.parquet as pq
 from tqdm import tqdm
 
-from sandbox.atomic import write_text_atomic
+from sandbox.atomic import kill_point, write_text_atomic
 from sandbox.dataset.finalize import finalize
 from sandbox.dataset.format import EXTRAS_EPISODES_PATH
 from sandbox.dataset.rollout import rollout
@@ -193,6 +193,7 @@ def run_shard(cfg: GenerateConfig, task: str, shard: int,
             if ok:
                 record.meta["attempt"] = attempt
                 writer.add(record)
+                kill_point("shard-episode")
                 kept.append(seed)
             else:
                 failed.append(seed)
@@ -205,6 +206,7 @@ def run_shard(cfg: GenerateConfig, task: str, shard: int,
     summary = {"shard": shard, "task": task, "attempts": cfg.shard_attempts,
                "kept": len(kept), "kept_seeds": kept, "failed_seeds": failed}
     write_text_atomic(_shard_json(root, shard), json.dumps(summary))
+    kill_point("shard-recorded")
     return summary
 
 

@@ -14,7 +14,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from sandbox.atomic import write_text_atomic
+from sandbox.atomic import kill_point, write_text_atomic
 from sandbox.dataset.encoding import dumps, encode_mask, fixed_list, var_list
 from sandbox.dataset.format import DEFAULT_CAMERA_KEY, PIX_FMT, fps_fraction, fps_value
 from sandbox.dataset.record import EpisodeRecord
@@ -236,17 +236,22 @@ class ShardWriter:
             if self._container is not None:
                 self._mux(self._stream.encode(None))
                 self._container.close()
+            kill_point("shard-video")
             for writer in (self._data_writer, self._extras_writer):
                 if writer is not None:
                     writer.close()
+            kill_point("shard-frames")
             if self._n_packets != self._n_frames:
                 raise RuntimeError(f"encoder wrote {self._n_packets} packets for "
                                    f"{self._n_frames} frames")
             pq.write_table(self._episodes_table(), str(self.tmp_dir / "episodes.parquet"),
                            compression="snappy")
+            kill_point("shard-episodes")
             summary = self._shard_summary()
             write_text_atomic(self.tmp_dir / "shard.json", json.dumps(summary, indent=2) + "\n")
+            kill_point("shard-summary")
             self._commit()
+            kill_point("shard-renamed")
         except BaseException:
             self.abort()
             raise
