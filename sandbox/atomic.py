@@ -6,6 +6,7 @@ from __future__ import annotations
 import contextlib
 import multiprocessing as mp
 import os
+import re
 import signal
 from collections import Counter
 from pathlib import Path
@@ -33,6 +34,27 @@ def kill_point(stage: str) -> None:
         if parent is not None and parent.pid is not None:
             os.kill(parent.pid, signal.SIGKILL)
         os.kill(os.getpid(), signal.SIGKILL)
+
+
+# atomic_path's temporary names: ".<stem>.<pid>.tmp<suffix>"
+_TEMPORARY = re.compile(r"^\..+\.\d+\.tmp(\.[^.]*)?$")
+
+
+def is_temporary(path: str | os.PathLike) -> bool:
+    """Whether ``path`` is named as :func:`atomic_path`'s temporary files are."""
+    return bool(_TEMPORARY.match(Path(path).name))
+
+
+def remove_temporaries(folder: str | os.PathLike) -> list[Path]:
+    """Delete the temporary files that writers killed before their rename left in ``folder``
+    (not below it); returns them. Only for a folder no other process writes now."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        return []
+    removed = [p for p in sorted(folder.iterdir()) if is_temporary(p) and not p.is_dir()]
+    for p in removed:
+        p.unlink(missing_ok=True)
+    return removed
 
 
 @contextlib.contextmanager

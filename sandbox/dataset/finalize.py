@@ -22,7 +22,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from sandbox.atomic import kill_point
+from sandbox.atomic import kill_point, remove_temporaries
 from sandbox.dataset import meta
 from sandbox.dataset.atomic_files import place_file, write_parquet_atomic
 from sandbox.dataset.format import (DATA_PATH, EXTRAS_PATH, SCALAR_COLUMNS, VIDEO_PATH,
@@ -82,6 +82,7 @@ def finalize(root: str | os.PathLike, shards: list[int], *, fps: float, robot_ty
 
     info_path = root / "meta" / "info.json"
     info_path.unlink(missing_ok=True)  # a folder with info.json is a finished dataset
+    remove_temporaries(root / "meta")  # a killed finalize's (those below go with the stale)
     kill_point("finalize-begin")
     rows = _Rows()
     for part in plan:

@@ -19,6 +19,9 @@ Staging (per shard, written by one :class:`ShardWriter`)::
                                     object_info / meta (JSON), success, from/to_timestamp in
                                     video.mp4, and the camera's per-episode stats
         shard.json                  summary (counts, video parameters, GL backend)
+        attempts.json               (the generator's shards) the attempts run, the seeds
+                                    kept and failed; written before the rename, so a shard
+                                    folder that exists is complete and summarised
 
 Final layout (written by :func:`finalize`; ``k`` is a shard's position in the list given)::
 
@@ -63,6 +66,7 @@ DATA_FILES_SIZE_IN_MB = 100
 VIDEO_FILES_SIZE_IN_MB = 200
 PIX_FMT = "yuv420p"
 STAGING = "staging"
+SHARD_ATTEMPTS = "attempts.json"
 EXTRAS_VERSION = 1
 DATA_PATH = "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet"
 VIDEO_PATH = "videos/{video_key}/chunk-{chunk_index:03d}/file-{file_index:03d}.mp4"

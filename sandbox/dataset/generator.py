@@ -4,9 +4,11 @@ The unit of work is a *shard*: attempts ``[s K, (s + 1) K)`` of a task, each att
 episode (the task's own seed scheme, e.g. CLIPort's, or a hash of task, split and attempt), so
 an attempt's seed depends on its index alone, never on the shard size or the worker count.
 A shard keeps its successful episodes (failures are counted) and is written by one
-``ShardWriter`` under a temporary name, then renamed, then summarised in ``shard-XXXXX.json``;
-a shard counts as done only when both exist. Killing the generator at any moment loses at most
-the shards in flight; running the same command again cleans the leftovers and continues.
+``ShardWriter`` under a temporary name, its summary (``attempts.json``: the seeds kept and
+failed) with it, then renamed: the rename commits the shard, complete and summarised. Killing
+the generator at any moment loses at most the shards in flight; running the same command again
+removes what the killed run left half-done (:func:`recover_staging`) and continues. Workers die
+with the main process, so a killed run writes nothing after it.
 The dataset is the first ``episodes`` kept episodes in shard order, so the same command gives
 the same episodes however many workers ran and however often it was resumed. ``finalize``
 then writes the LeRobot v3.0 layout (one data, extras and video file per shard used).
@@ -26,9 +28,16 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import ctypes
+import ctypes.util
 import multiprocessing as mp
+import os
 import queue
 import shutil
+import signal
+import sys
+import threading
+import time
 from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -38,12 +47,12 @@ import numpy as np
 import pyarrow.parquet as pq
 from tqdm import tqdm
 
-from sandbox.atomic import kill_point, write_text_atomic
+from sandbox.atomic import kill_point, remove_temporaries, write_text_atomic
 from sandbox.dataset.finalize import finalize
-from sandbox.dataset.format import EXTRAS_EPISODES_PATH
+from sandbox.dataset.format import EXTRAS_EPISODES_PATH, SHARD_ATTEMPTS
 from sandbox.dataset.rollout import rollout
 from sandbox.dataset.shard_writer import ShardWriter
-from sandbox.dataset.staging import clean_staging
+from sandbox.dataset.staging import clean_staging, shard_name, staging_dir
 from sandbox.evaluate import episode_seed, terminate_raises, worker_environ
 from sandbox.registry import (NO_PREFERENCE, UnknownNameError, agent_names,
                               agent_observation_framing, agent_observation_size, get_task,
@@ -125,17 +134,57 @@ def attempt_seed(cfg: GenerateConfig, task: str, attempt: int) -> int:
 
 
 def _shard_json(root: Path, shard: int) -> Path:
-    return root / "staging" / f"shard-{shard:05d}.json"
+    """Where earlier versions kept a shard's summary: next to its folder, written after the
+    rename (still read, so that their datasets resume)."""
+    return staging_dir(root) / f"{shard_name(shard)}.json"
+
+
+def _staged_shards(root: Path) -> dict[int, Path]:
+    """The committed shard folders under ``root/staging``, by shard."""
+    folder = staging_dir(root)
+    if not folder.is_dir():
+        return {}
+    return {int(p.name[6:]): p for p in folder.iterdir()
+            if p.is_dir() and p.name.startswith("shard-") and p.name[6:].isdigit()}
+
+
+def _summary_path(root: Path, shard: int, folder: Path) -> Path | None:
+    """A committed shard's summary: inside its folder, else (an earlier version's) beside it."""
+    for path in (folder / SHARD_ATTEMPTS, _shard_json(root, shard)):
+        if path.is_file():
+            return path
+    return None
 
 
 def done_shards(root: Path) -> dict[int, dict[str, Any]]:
-    """Summaries of shards whose data and summary both exist."""
+    """Summaries of the committed shards: their folder exists with its summary."""
     done = {}
-    for summary in sorted((root / "staging").glob("shard-*.json")):
-        shard = int(summary.stem.split("-")[1])
-        if (root / "staging" / f"shard-{shard:05d}").is_dir():
+    for shard, folder in sorted(_staged_shards(root).items()):
+        summary = _summary_path(root, shard, folder)
+        if summary is not None:
             done[shard] = json.loads(summary.read_text())
     return done
+
+
+def recover_staging(root: Path) -> list[Path]:
+    """Remove what a killed run left half-done, so that a run resumes from any instant; returns
+    the removed paths. A writer's ``.tmp`` folder and the temporary files of atomic writes
+    (killed before their rename) go; so do a shard folder without a summary (an earlier
+    version killed between the rename and the summary: its attempts run again) and a summary
+    without its folder. A half-finalized dataset needs nothing here: ``finalize`` rewrites
+    every file and removes its own temporaries."""
+    removed = clean_staging(root) + remove_temporaries(root)
+    folders = _staged_shards(root)
+    for shard, folder in sorted(folders.items()):
+        if _summary_path(root, shard, folder) is None:
+            shutil.rmtree(folder)
+            removed.append(folder)
+    for summary in sorted(staging_dir(root).glob("shard-*.json")):
+        shard = summary.stem[6:]
+        if not shard.isdigit() or not (summary.with_suffix("")).is_dir():
+            summary.unlink()
+            removed.append(summary)
+    return removed
 
 
 # -- one shard, in whichever process runs it --------------------------------------------------
@@ -199,14 +248,12 @@ def run_shard(cfg: GenerateConfig, task: str, shard: int,
                 failed.append(seed)
             if report is not None:
                 report(shard, attempt, ok)
-        writer.close()
+        summary = {"shard": shard, "task": task, "attempts": cfg.shard_attempts,
+                   "kept": len(kept), "kept_seeds": kept, "failed_seeds": failed}
+        writer.close(extra_files={SHARD_ATTEMPTS: json.dumps(summary)})
     except BaseException:
         writer.abort()
         raise
-    summary = {"shard": shard, "task": task, "attempts": cfg.shard_attempts,
-               "kept": len(kept), "kept_seeds": kept, "failed_seeds": failed}
-    write_text_atomic(_shard_json(root, shard), json.dumps(summary))
-    kill_point("shard-recorded")
     return summary
 
 
@@ -214,9 +261,43 @@ def run_shard(cfg: GenerateConfig, task: str, shard: int,
 _EVENTS = None  # in a worker process: the queue its attempts' outcomes go to
 
 
+_PR_SET_PDEATHSIG = 1  # linux/prctl.h
+
+
 def _init_worker(events) -> None:
     global _EVENTS
     _EVENTS = events
+    _die_with_parent()
+
+
+def _die_with_parent() -> None:
+    """End this worker process when the main process dies (a SIGKILL leaves it no time to
+    stop its pool): the kernel's parent-death signal on Linux, else a thread watching the
+    parent pid; either way it writes nothing after its parent is gone."""
+    parent = mp.parent_process()
+    parent_pid = parent.pid if parent is not None and parent.pid else os.getppid()
+    if not _parent_death_signal(signal.SIGKILL):
+        threading.Thread(target=_watch_parent, args=(parent_pid,), daemon=True,
+                         name="watch-parent").start()
+    if os.getppid() != parent_pid:  # it died before the signal was set
+        os._exit(1)
+
+
+def _parent_death_signal(signum: int) -> bool:
+    """Ask Linux to send ``signum`` to this process when its parent dies; False elsewhere."""
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+        return libc.prctl(_PR_SET_PDEATHSIG, int(signum), 0, 0, 0) == 0
+    except (OSError, AttributeError):
+        return False
+
+
+def _watch_parent(parent_pid: int, every: float = 0.2) -> None:
+    while os.getppid() == parent_pid:
+        time.sleep(every)
+    os._exit(1)
 
 
 def _put_event(shard: int, attempt: int, kept: bool) -> None:
@@ -402,7 +483,7 @@ def generate(cfg: GenerateConfig,
     root = Path(cfg.out)
     root.mkdir(parents=True, exist_ok=True)
     cfg = _settle(cfg, task, root)
-    clean_staging(root)
+    recover_staging(root)
     done = done_shards(root)
     _run_shards(cfg, task, done, on_progress)
     _, order = _used_shards(done, cfg.episodes)

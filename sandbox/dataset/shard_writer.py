@@ -226,8 +226,10 @@ class ShardWriter:
         return writer
 
     # -- finishing
-    def close(self) -> dict[str, Any]:
-        """Finish the files and rename the shard into place; returns its summary."""
+    def close(self, extra_files: dict[str, str] | None = None) -> dict[str, Any]:
+        """Finish the files, write ``extra_files`` (name: text, the caller's own records) next
+        to them and rename the shard into place; returns its summary. The rename is the one
+        step that commits the shard: before it, there is only the ``.tmp`` folder."""
         if self._closed:
             if self._summary is None:
                 raise RuntimeError(f"shard writer {self.final_dir.name} was aborted")
@@ -250,6 +252,9 @@ class ShardWriter:
             summary = self._shard_summary()
             write_text_atomic(self.tmp_dir / "shard.json", json.dumps(summary, indent=2) + "\n")
             kill_point("shard-summary")
+            for name, text in (extra_files or {}).items():
+                write_text_atomic(self.tmp_dir / name, text)
+            kill_point("shard-recorded")  # the caller's records written too
             self._commit()
             kill_point("shard-renamed")
         except BaseException:

@@ -21,8 +21,13 @@ from sandbox.registry import UnknownNameError, get_task
 TASK = "lt-block4-b2b"
 
 
+ROOT = Path(__file__).resolve().parents[2]
+
+
 def _cli(*args, cwd):
+    # PYTHONPATH: the subprocess imports this checkout's code, whatever its cwd
     return subprocess.Popen([sys.executable, "-m", "sandbox", *args], cwd=cwd,
+                            env={**os.environ, "PYTHONPATH": str(ROOT)},
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
@@ -68,7 +73,7 @@ def test_kill_mid_episode_then_resume_gives_the_same_dataset(clean_run, tmp_path
     deadline = time.time() + 300
     # Wait until one shard is done and the next is being written, then kill hard.
     while time.time() < deadline:
-        if (staging / "shard-00000.json").exists() and list(staging.glob("*.tmp")):
+        if (staging / "shard-00000").is_dir() and list(staging.glob("*.tmp")):
             break
         time.sleep(0.05)
     proc.send_signal(signal.SIGKILL)
