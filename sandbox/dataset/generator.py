@@ -25,11 +25,11 @@ their progress arrives per shard).
 
 from __future__ import annotations
 
+import ctypes
+import ctypes.util
 import dataclasses
 import json
 import math
-import ctypes
-import ctypes.util
 import multiprocessing as mp
 import os
 import queue

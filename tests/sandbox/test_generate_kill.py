@@ -189,3 +189,38 @@ def test_the_workers_of_a_killed_run_die_with_it_and_write_nothing_after(tmp_pat
     before = _snapshot(root)
     time.sleep(4)
     assert _snapshot(root) == before
+
+
+_WATCHED_CHILD = """
+import os, threading, time
+from sandbox.dataset.generator import _watch_parent
+threading.Thread(target=_watch_parent, args=(os.getppid(), 0.05), daemon=True).start()
+print("watching", flush=True)
+time.sleep(60)
+"""
+_PARENT = """
+import subprocess, sys, time
+child = subprocess.Popen([sys.executable, "-c", sys.argv[1]], stdout=subprocess.PIPE, text=True)
+child.stdout.readline()
+print(child.pid, flush=True)
+time.sleep(60)
+"""
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+def test_where_there_is_no_parent_death_signal_a_thread_ends_the_orphan(tmp_path):
+    """The fallback of platforms without prctl: a worker's thread watching its parent pid
+    ends the process within a moment of its parent's SIGKILL."""
+    parent = subprocess.Popen([sys.executable, "-c", _PARENT, _WATCHED_CHILD], cwd=tmp_path,
+                              env={**os.environ, "PYTHONPATH": str(ROOT)},
+                              stdout=subprocess.PIPE, text=True, start_new_session=True)
+    child = int(parent.stdout.readline())
+    assert _alive(child)
+    parent.send_signal(signal.SIGKILL)
+    parent.wait()
+    gone_by = time.time() + 2
+    while time.time() < gone_by and _alive(child):
+        time.sleep(0.05)
+    if _alive(child):
+        os.kill(child, signal.SIGKILL)
+        pytest.fail("the watched child outlived its parent")
