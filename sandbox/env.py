@@ -7,6 +7,7 @@ Without a seed, episodes continue one rng stream seeded at the first reset.
 
 from __future__ import annotations
 
+import numbers
 import string
 from typing import Any
 
@@ -18,6 +19,52 @@ from sandbox.render import DEFAULT_FRAMING, Renderer, check_framing_name, source
 from sandbox.task import Task
 
 INSTRUCTION_MAX_CHARS = 512
+MAX_IMAGE_SIDE = 4096   # per side of obs["rgb"] and render() frames; sets the offscreen buffer
+REAL_KINDS = "fiu"      # numpy dtype kinds of an action: float, signed and unsigned integer
+
+
+def check_image_size(size: Any, what: str) -> tuple[int, int]:
+    """``size`` as (height, width) ints; ``ValueError`` naming ``what`` and the valid range
+    unless it is two whole positive numbers of at most ``MAX_IMAGE_SIDE`` (no bools)."""
+    valid = (f"{what} must be (height, width): two whole numbers from 1 to {MAX_IMAGE_SIDE}, "
+             f"got {size!r}")
+    try:
+        sides = tuple(size)
+    except TypeError:
+        raise ValueError(valid) from None
+    if len(sides) != 2:
+        raise ValueError(valid)
+    for side in sides:
+        if isinstance(side, (bool, np.bool_)) or not isinstance(side, numbers.Real):
+            raise ValueError(valid)
+        if not float(side).is_integer() or not 1 <= side <= MAX_IMAGE_SIDE:
+            raise ValueError(valid)
+    return int(sides[0]), int(sides[1])
+
+
+def _describe(action: Any) -> str:
+    if isinstance(action, np.ndarray):
+        return f"an array of shape {action.shape} and dtype {action.dtype}"
+    text = repr(action)
+    return f"{type(action).__name__} {text[:80]}{'...' if len(text) > 80 else ''}"
+
+
+def check_action(action: Any, space: gym.spaces.Space) -> None:
+    """Refuse an action that is not a real vector of a ``Box`` space's shape (as Gymnasium's
+    ``Box.contains`` would, but integers are taken and out-of-range values are left to the
+    controller, which clips them): no (1, N) or (N, 1) arrays, no bool, complex, string or
+    object dtypes. Other spaces are left to the controller."""
+    if not isinstance(space, gym.spaces.Box):
+        return
+    n = int(np.prod(space.shape))
+    expected = (f"action must be a real vector of shape {space.shape} (a float32 or float64 "
+                f"array, or a list or tuple of {n} numbers), got {_describe(action)}")
+    try:
+        array = np.asarray(action)
+    except (TypeError, ValueError):     # e.g. ragged nested lists
+        raise ValueError(expected) from None
+    if array.dtype.kind not in REAL_KINDS or array.shape != space.shape:
+        raise ValueError(expected)
 
 
 class TabletopEnv(gym.Env):
@@ -32,8 +79,10 @@ class TabletopEnv(gym.Env):
         Args:
           task: what to build, reset and judge.
           render_mode: ``"rgb_array"`` for ``render()`` frames, or None.
-          image_size: (height, width) of ``obs["rgb"]``; None leaves the image out (faster).
-          render_size: (height, width) of ``render()`` frames; defaults to ``image_size``.
+          image_size: (height, width) of ``obs["rgb"]``, whole numbers from 1 to
+            ``MAX_IMAGE_SIDE``; None leaves the image out (faster).
+          render_size: (height, width) of ``render()`` frames, in the same range; defaults to
+            ``image_size``.
           camera: camera name for both; defaults to the task's observation camera.
           max_episode_steps: truncation limit.
           framing: for frames of the task camera at another aspect than its own
@@ -50,8 +99,10 @@ class TabletopEnv(gym.Env):
         self.framing = check_framing_name(framing)
         self.camera = camera or task.camera
         self.render_mode = render_mode
-        self.image_size = None if image_size is None else (int(image_size[0]), int(image_size[1]))
-        self.render_size = tuple(render_size) if render_size else (self.image_size or (180, 320))
+        self.image_size = (None if image_size is None
+                           else check_image_size(image_size, "image_size"))
+        self.render_size = (check_image_size(render_size, "render_size")
+                            if render_size is not None else (self.image_size or (180, 320)))
         sizes = [s for s in (self.image_size, self.render_size) if s is not None]
         sizes += [s for s in map(self._source, sizes) if s is not None]
         buffer = (max(640, *(s[0] for s in sizes)), max(640, *(s[1] for s in sizes)))
@@ -173,6 +224,7 @@ class TabletopEnv(gym.Env):
     def step(self, action):
         if self._rng is None:
             raise RuntimeError("call reset() before step()")
+        check_action(action, self.action_space)
         self.controller.step(self.model, self.data, action,
                              on_frame=self._record if self._recording else None)
         self.elapsed_steps += 1
