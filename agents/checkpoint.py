@@ -4,7 +4,10 @@ A checkpoint is a folder: ``model.safetensors`` (the weights), ``config.json`` (
 model config, and facts such as the task it was trained for), and, while training,
 ``train_state.pt`` (optimiser, step, wall time) for resuming. Loading checks the kind and names
 what is missing or wrong. ``agents ship`` adds ``manifest.json`` (what the weights were trained
-on, scores, reproducing commands).
+on, scores, reproducing commands, and ``weights_sha256``: the SHA-256 of each weights file's
+bytes). Loading checks the weights against that hash (a folder without a manifest, e.g. a
+training run, is not checked by hash) and that every tensor is finite, naming the file when
+they are damaged.
 
 Which checkpoints an agent loads for a task: the shipped ones live in
 ``assets/checkpoints/NAME``; ``assets/checkpoints/agents.json`` says which of them each agent
@@ -42,6 +45,8 @@ WEIGHTS = "model.safetensors"
 CONFIG = "config.json"
 TRAIN_STATE = "train_state.pt"
 MANIFEST = "manifest.json"   # written by `agents ship`
+HASHES = "weights_sha256"    # in the manifest: {weights file name: SHA-256 hex of its bytes}
+SHIP_HINT = "ship the run with `python -m agents ship RUN --dest FOLDER`"
 
 
 class CheckpointError(ValueError):
@@ -92,19 +97,67 @@ def config_errors(folder: str | Path, what: str) -> Iterator[None]:
         raise CheckpointError(f"checkpoint {folder}: bad {what} config: {exc}") from exc
 
 
-def load_weights(folder: str | Path, model: torch.nn.Module, strict_prefixes: tuple[str, ...] = (),
-                 adapt: Callable[[dict[str, torch.Tensor]], dict[str, torch.Tensor]] | None = None
-                 ) -> None:
-    """Load ``model.safetensors`` into ``model``; keys under ``strict_prefixes`` may be absent
-    (frozen parts saved elsewhere, e.g. a pretrained backbone). ``adapt`` maps the stored
-    weights to the model's layout first (e.g. a deeper network grown from them)."""
+def file_sha256(path: str | Path) -> str:
+    """The SHA-256 (hex) of a file's bytes."""
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def weights_hashes(folder: str | Path) -> dict[str, str]:
+    """The manifest's ``weights_sha256``: each ``*.safetensors`` file of ``folder`` by name."""
+    return {w.name: file_sha256(w) for w in sorted(Path(folder).glob("*.safetensors"))}
+
+
+def verify_hash(path: Path) -> None:
+    """Refuse a weights file whose bytes differ from the hash its folder's manifest records; a
+    folder without a manifest (a training run) or a manifest without hashes is not checked."""
+    expected = read_manifest(path.parent).get(HASHES)
+    if not isinstance(expected, dict) or path.name not in expected:
+        return
+    actual = file_sha256(path)
+    if actual != expected[path.name]:
+        raise CheckpointError(
+            f"checkpoint weights {path} are damaged: their SHA-256 is {actual[:16]}..., "
+            f"{path.parent / MANIFEST} records {str(expected[path.name])[:16]}...; restore the "
+            f"file (e.g. from git) or {SHIP_HINT}")
+
+
+def check_finite(path: Path, state: dict[str, torch.Tensor]) -> None:
+    bad = [k for k, v in state.items() if v.is_floating_point() and not torch.isfinite(v).all()]
+    if bad:
+        raise CheckpointError(f"checkpoint weights {path} hold NaN or infinite values in "
+                              f"{len(bad)} tensors ({', '.join(bad[:5])}"
+                              f"{', ...' if len(bad) > 5 else ''}): the file is damaged or the "
+                              f"training diverged")
+
+
+def read_weights(folder: str | Path) -> dict[str, torch.Tensor]:
+    """The tensors of the folder's ``model.safetensors``, checked against the manifest's hash
+    and for finiteness; ``CheckpointError`` naming the file otherwise."""
     path = Path(folder) / WEIGHTS
     if not path.is_file():
         raise CheckpointError(f"checkpoint {folder} has no {WEIGHTS}")
+    verify_hash(path)
     try:
         state = load_file(str(path))
     except Exception as exc:  # safetensors raises its own error types for corrupt files
         raise CheckpointError(f"checkpoint weights {path} cannot be read: {exc}") from exc
+    check_finite(path, state)
+    return state
+
+
+def load_weights(folder: str | Path, model: torch.nn.Module, strict_prefixes: tuple[str, ...] = (),
+                 adapt: Callable[[dict[str, torch.Tensor]], dict[str, torch.Tensor]] | None = None
+                 ) -> None:
+    """Load ``model.safetensors`` (``read_weights``: verified) into ``model``; keys under
+    ``strict_prefixes`` may be absent (frozen parts saved elsewhere, e.g. a pretrained
+    backbone). ``adapt`` maps the stored weights to the model's layout first (e.g. a deeper
+    network grown from them)."""
+    path = Path(folder) / WEIGHTS
+    state = read_weights(folder)
     if adapt is not None:
         state = adapt(state)
     try:
@@ -258,7 +311,14 @@ def _trained_on(folder: Path) -> dict[str, Any]:
     if manifest:
         return manifest
     config = folder / "config.json"
-    return data_source(json.loads(config.read_text()) if config.is_file() else {})
+    meta = json.loads(config.read_text()) if config.is_file() else {}
+    source = data_source(meta)
+    if not source:
+        raise CheckpointError(
+            f"checkpoint {folder} has no {MANIFEST}, which records the task, image size and "
+            f"framing it was trained on, and the generate.json of its training data "
+            f"({meta.get('data')!r}) is not there either; {SHIP_HINT} (writes the manifest)")
+    return source
 
 
 def image_size(folder: Path) -> tuple[int, int] | None:

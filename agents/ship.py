@@ -1,7 +1,7 @@
 """Ship a trained checkpoint into ``assets/checkpoints/NAME``: the weights (optionally as
 float16, loaded back into float32 parameters), ``config.json``, and ``manifest.json`` with what
-a reader needs to trust it: method, data, seeds, steps and time, scores, and the commands that
-reproduce it."""
+a reader needs to trust it: method, data, seeds, steps and time, scores, the commands that
+reproduce it, and the SHA-256 of the weights file's bytes (checked whenever it is loaded)."""
 
 from __future__ import annotations
 
@@ -45,6 +45,7 @@ def ship(run: str | Path, dest: str | Path, commands: list[str], scores: dict[st
                  ("train_frames", "train_episodes", "windows", "train_transitions")},
         "seed": meta.get("config", {}).get("seed", meta.get("seed", 0)),
         "scores": scores, "reproduce": commands, "weights_dtype": dtype,
+        ckpt.HASHES: ckpt.weights_hashes(dest),
         "machine": f"{platform.machine()}, 2 cores, torch {torch.__version__}",
         "date": date.today().isoformat(), "notes": notes,
     }

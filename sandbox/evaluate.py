@@ -172,6 +172,18 @@ def unbuildable_tasks(config: EvalConfig) -> dict[str, str]:
     return out
 
 
+def check_agent_loads(config: EvalConfig, tasks: Sequence[str]) -> None:
+    """Ask the agent what it loads on each task (``AgentFactory.provenance``) before any episode
+    runs: a factory that verifies its checkpoints there (e.g. damaged weights) stops the run
+    with ``AgentBuildError`` naming the file, before any episode or result is written."""
+    for task in tasks:
+        try:
+            agent_provenance(config.agent, task)
+        except Exception as e:  # the agent's own error says what is wrong
+            raise AgentBuildError(f"could not build agent {config.agent!r} for task {task!r}: "
+                                  f"{type(e).__name__}: {e}") from e
+
+
 def suite_reference(config: EvalConfig) -> dict[str, Any]:
     suite = get_suite(config.suite)
     return {"suite": suite.name, "source": suite.reference_source,
@@ -472,6 +484,7 @@ def evaluate(config: EvalConfig) -> dict[str, Any]:
     out.mkdir(parents=True, exist_ok=True)
     not_run = unbuildable_tasks(config) if config.suite else {}
     runnable = tuple(t for t in config.tasks if t not in not_run)
+    check_agent_loads(config, runnable)
     specs = plan_episodes(replace(config, tasks=runnable))
     date = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
     start = time.perf_counter()

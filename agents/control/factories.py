@@ -25,7 +25,7 @@ from typing import Any
 
 from agents import cliport_state
 from agents.checkpoint import (CheckpointError, framing, image_size, read_config, read_manifest,
-                               resolve, weights_digest)
+                               read_weights, resolve, weights_digest)
 from agents.control.observers import (CLIPortStateObserver, ImageObserver, ReadoutObserver,
                                       StateObserver)
 from agents.control.gt_slots import GTSlotsAgent
@@ -213,9 +213,12 @@ def _check_state_names(latents: dict[str, Any], task: TaskSpec) -> None:
 
 def _provenance(name: str, task: TaskSpec) -> dict[str, Any]:
     """Each checkpoint the agent loads: its folder, the task it was trained on, its trained
-    steps and a hash of its weights."""
+    steps and a hash of its weights. The weights are verified (``read_weights``: the manifest's
+    hash, finite tensors) so that the evaluator, which asks before any episode, stops on a
+    damaged file there rather than mid-run."""
     out = {}
     for role, folder in resolve(name, task.family).items():
+        read_weights(folder)
         manifest = read_manifest(folder)
         out[role] = {"folder": str(folder), "task": manifest.get("task"),
                      "trained_steps": manifest.get("trained_steps"),
