@@ -140,11 +140,11 @@ def read_weights(folder: str | Path) -> dict[str, torch.Tensor]:
     path = Path(folder) / WEIGHTS
     if not path.is_file():
         raise CheckpointError(f"checkpoint {folder} has no {WEIGHTS}")
-    verify_hash(path)
     try:
         state = load_file(str(path))
     except Exception as exc:  # safetensors raises its own error types for corrupt files
         raise CheckpointError(f"checkpoint weights {path} cannot be read: {exc}") from exc
+    verify_hash(path)
     check_finite(path, state)
     return state
 
