@@ -177,11 +177,17 @@ def check_agent_loads(config: EvalConfig, tasks: Sequence[str]) -> None:
     runs: a factory that verifies its checkpoints there (e.g. damaged weights) stops the run
     with ``AgentBuildError`` naming the file, before any episode or result is written."""
     for task in tasks:
-        try:
-            agent_provenance(config.agent, task)
-        except Exception as e:  # the agent's own error says what is wrong
-            raise AgentBuildError(f"could not build agent {config.agent!r} for task {task!r}: "
-                                  f"{type(e).__name__}: {e}") from e
+        ask_agent(agent_provenance, config.agent, task)
+
+
+def ask_agent(hook: Callable[[str, str], Any], agent: str, task: str) -> Any:
+    """``hook(agent, task)`` (one of the factory's hooks); any error it raises (e.g. missing or
+    damaged checkpoints) becomes ``AgentBuildError``, which the command line reports plainly."""
+    try:
+        return hook(agent, task)
+    except Exception as e:  # the agent's own error says what is wrong
+        raise AgentBuildError(f"could not build agent {agent!r} for task {task!r}: "
+                              f"{type(e).__name__}: {e}") from e
 
 
 def suite_reference(config: EvalConfig) -> dict[str, Any]:
@@ -229,11 +235,7 @@ class EpisodeRunner:
         """The configured size; the task's default unless the agent asks for its own."""
         size = self.config.image_size
         if size == TASK_DEFAULT:
-            try:
-                wanted = agent_observation_size(self.config.agent, task)
-            except Exception as e:  # e.g. its checkpoints are missing: say so, plainly
-                raise AgentBuildError(f"could not build agent {self.config.agent!r} for task "
-                                      f"{task!r}: {type(e).__name__}: {e}") from e
+            wanted = ask_agent(agent_observation_size, self.config.agent, task)
             if wanted is not NO_PREFERENCE:
                 size = wanted
             elif get_task(task).image_size is not None:
@@ -245,8 +247,8 @@ class EpisodeRunner:
         the task's own."""
         if self.config.framing is not None:
             return self.config.framing
-        return (agent_observation_framing(self.config.agent, task) or get_task(task).framing
-                or DEFAULT_FRAMING)
+        return (ask_agent(agent_observation_framing, self.config.agent, task)
+                or get_task(task).framing or DEFAULT_FRAMING)
 
     def env(self, task: str):
         if task not in self._envs:

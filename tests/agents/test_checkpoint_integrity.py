@@ -130,15 +130,30 @@ def test_eval_with_damaged_weights_exits_before_any_episode(checkpoints, tmp_pat
     weights = checkpoints / "slotdit_lt_block4_state" / WEIGHTS
     damage(weights, "zeroed")
     out = tmp_path / "eval"
-    proc = subprocess.run(
-        [sys.executable, "-m", "sandbox", "eval", "--task", TASK, "--agent", "slotdit-state",
-         "--episodes", "2", "--max-steps", "3", "--no-video", "--no-progress",
-         "--out", str(out)],
-        capture_output=True, text=True, timeout=600, cwd=tmp_path,
-        env={**os.environ, ENV_VAR: str(checkpoints), "PYTHONPATH": str(ROOT)})
+    proc = _eval(checkpoints, tmp_path, "slotdit-state")
     assert proc.returncode != 0, proc.stdout
     assert str(weights) in proc.stderr and "damaged" in proc.stderr
     assert "Traceback" not in proc.stderr
     assert not (out / "results.json").exists()
     assert "episodes succeeded" not in proc.stdout
 
+
+
+def _eval(checkpoints: Path, tmp_path: Path, agent: str, *extra: str):
+    return subprocess.run(
+        [sys.executable, "-m", "sandbox", "eval", "--task", TASK, "--agent", agent,
+         "--episodes", "2", "--max-steps", "3", "--no-video", "--no-progress",
+         "--out", str(tmp_path / "eval"), *extra],
+        capture_output=True, text=True, timeout=600, cwd=tmp_path,
+        env={**os.environ, ENV_VAR: str(checkpoints), "PYTHONPATH": str(ROOT)})
+
+
+@pytest.mark.parametrize("extra", [(), ("--image-size", "64x64")], ids=["default", "sized"])
+def test_eval_without_the_slot_manifest_says_what_is_missing(checkpoints, tmp_path, extra):
+    slots = checkpoints / "slots_lt_block4_wide"
+    (slots / MANIFEST).unlink()
+    proc = _eval(checkpoints, tmp_path, "slotdit", *extra)
+    assert proc.returncode != 0, proc.stdout
+    assert str(slots) in proc.stderr and MANIFEST in proc.stderr
+    assert "python -m agents ship" in proc.stderr and "Traceback" not in proc.stderr
+    assert not (tmp_path / "eval" / "results.json").exists()
