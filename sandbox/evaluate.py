@@ -41,6 +41,7 @@ from tqdm import tqdm
 
 import sandbox
 from sandbox.atomic import atomic_path, write_text_atomic
+from sandbox.env import check_image_size
 from sandbox.episode import EpisodeSpec, run_episode
 from sandbox.registry import (NO_PREFERENCE, UnknownNameError, agent_names,
                               agent_observation_framing, agent_observation_size,
@@ -135,10 +136,11 @@ def check_config(config: EvalConfig) -> None:
             raise EvalConfigError(f"{name} must be positive, got {value}")
     if config.seed < 0:
         raise EvalConfigError(f"seed must be non-negative, got {config.seed}")
-    if config.image_size not in (None, TASK_DEFAULT) and (
-        len(config.image_size) != 2 or min(config.image_size) <= 0
-    ):
-        raise EvalConfigError(f"image size must be two positive ints, got {config.image_size}")
+    if config.image_size not in (None, TASK_DEFAULT):
+        try:
+            check_image_size(config.image_size, "image size")
+        except ValueError as e:
+            raise EvalConfigError(str(e)) from e
     if config.framing is not None:
         try:
             check_framing_name(config.framing)

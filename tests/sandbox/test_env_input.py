@@ -4,6 +4,7 @@ what is valid; valid ones behave exactly as before (real MuJoCo envs of both tas
 import numpy as np
 import pytest
 
+from sandbox.cli import main
 from sandbox.env import MAX_IMAGE_SIDE
 from tasks.cliport.env import make_env as make_cliport_env
 from tasks.language_table.env import make_env
@@ -106,3 +107,14 @@ def test_cliport_valid_action_still_steps(cliport_env):
     cliport_env.step(action.tolist())
     cliport_env.reset(seed=0)
     cliport_env.step(action.astype(np.float64))
+
+
+@pytest.mark.parametrize("size", ["5000x5000", "64x4097"])
+def test_eval_refuses_a_bad_image_size_before_any_episode(tmp_path, capsys, size):
+    with pytest.raises(SystemExit) as exc:
+        main(["eval", "--task", "lt-block4-b2b", "--agent", "oracle", "--episodes", "1",
+              "--max-steps", "1", "--no-video", "--no-progress", "--image-size", size,
+              "--out", str(tmp_path / "eval")])
+    assert exc.value.code == 2
+    assert f"1 to {MAX_IMAGE_SIDE}" in capsys.readouterr().err
+    assert not (tmp_path / "eval" / "results.json").exists()
