@@ -311,19 +311,19 @@ def _trained_on(folder: Path) -> dict[str, Any]:
     if manifest:
         return manifest
     config = folder / "config.json"
-    meta = json.loads(config.read_text()) if config.is_file() else {}
-    source = data_source(meta)
-    if not source:
-        raise CheckpointError(
-            f"checkpoint {folder} has no {MANIFEST}, which records the task, image size and "
-            f"framing it was trained on, and the generate.json of its training data "
-            f"({meta.get('data')!r}) is not there either; {SHIP_HINT} (writes the manifest)")
-    return source
+    return data_source(json.loads(config.read_text()) if config.is_file() else {})
 
 
 def image_size(folder: Path) -> tuple[int, int] | None:
-    """The frame size of the data a slot checkpoint was trained on."""
-    size = _trained_on(folder).get("image_size")
+    """The frame size of the data a slot checkpoint was trained on; ``CheckpointError`` when
+    neither its manifest nor its training data's ``generate.json`` is there to say."""
+    trained_on = _trained_on(folder)
+    if not trained_on:
+        raise CheckpointError(
+            f"checkpoint {folder} has no {MANIFEST}, which records the task, image size and "
+            f"framing it was trained on, and the generate.json of its training data is not "
+            f"there either; {SHIP_HINT} (writes the manifest)")
+    size = trained_on.get("image_size")
     return None if size is None else (int(size[0]), int(size[1]))
 
 
