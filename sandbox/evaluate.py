@@ -41,6 +41,7 @@ from tqdm import tqdm
 
 import sandbox
 from sandbox.atomic import atomic_path, write_text_atomic
+from sandbox.env import check_image_size
 from sandbox.episode import EpisodeSpec, run_episode
 from sandbox.registry import (NO_PREFERENCE, UnknownNameError, agent_names,
                               agent_observation_framing, agent_observation_size,
@@ -135,10 +136,11 @@ def check_config(config: EvalConfig) -> None:
             raise EvalConfigError(f"{name} must be positive, got {value}")
     if config.seed < 0:
         raise EvalConfigError(f"seed must be non-negative, got {config.seed}")
-    if config.image_size not in (None, TASK_DEFAULT) and (
-        len(config.image_size) != 2 or min(config.image_size) <= 0
-    ):
-        raise EvalConfigError(f"image size must be two positive ints, got {config.image_size}")
+    if config.image_size not in (None, TASK_DEFAULT):
+        try:
+            check_image_size(config.image_size, "image size")
+        except ValueError as e:
+            raise EvalConfigError(str(e)) from e
     if config.framing is not None:
         try:
             check_framing_name(config.framing)
@@ -170,6 +172,24 @@ def unbuildable_tasks(config: EvalConfig) -> dict[str, str]:
         except Exception as e:  # the agent's own error says what is missing
             out[task] = f"{type(e).__name__}: {e}"
     return out
+
+
+def check_agent_loads(config: EvalConfig, tasks: Sequence[str]) -> None:
+    """Ask the agent what it loads on each task (``AgentFactory.provenance``) before any episode
+    runs: a factory that verifies its checkpoints there (e.g. damaged weights) stops the run
+    with ``AgentBuildError`` naming the file, before any episode or result is written."""
+    for task in tasks:
+        ask_agent(agent_provenance, config.agent, task)
+
+
+def ask_agent(hook: Callable[[str, str], Any], agent: str, task: str) -> Any:
+    """``hook(agent, task)`` (one of the factory's hooks); any error it raises (e.g. missing or
+    damaged checkpoints) becomes ``AgentBuildError``, which the command line reports plainly."""
+    try:
+        return hook(agent, task)
+    except Exception as e:  # the agent's own error says what is wrong
+        raise AgentBuildError(f"could not build agent {agent!r} for task {task!r}: "
+                              f"{type(e).__name__}: {e}") from e
 
 
 def suite_reference(config: EvalConfig) -> dict[str, Any]:
@@ -217,11 +237,7 @@ class EpisodeRunner:
         """The configured size; the task's default unless the agent asks for its own."""
         size = self.config.image_size
         if size == TASK_DEFAULT:
-            try:
-                wanted = agent_observation_size(self.config.agent, task)
-            except Exception as e:  # e.g. its checkpoints are missing: say so, plainly
-                raise AgentBuildError(f"could not build agent {self.config.agent!r} for task "
-                                      f"{task!r}: {type(e).__name__}: {e}") from e
+            wanted = ask_agent(agent_observation_size, self.config.agent, task)
             if wanted is not NO_PREFERENCE:
                 size = wanted
             elif get_task(task).image_size is not None:
@@ -233,8 +249,8 @@ class EpisodeRunner:
         the task's own."""
         if self.config.framing is not None:
             return self.config.framing
-        return (agent_observation_framing(self.config.agent, task) or get_task(task).framing
-                or DEFAULT_FRAMING)
+        return (ask_agent(agent_observation_framing, self.config.agent, task)
+                or get_task(task).framing or DEFAULT_FRAMING)
 
     def env(self, task: str):
         if task not in self._envs:
@@ -472,6 +488,7 @@ def evaluate(config: EvalConfig) -> dict[str, Any]:
     out.mkdir(parents=True, exist_ok=True)
     not_run = unbuildable_tasks(config) if config.suite else {}
     runnable = tuple(t for t in config.tasks if t not in not_run)
+    check_agent_loads(config, runnable)
     specs = plan_episodes(replace(config, tasks=runnable))
     date = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
     start = time.perf_counter()
