@@ -5,7 +5,8 @@ An ``Agent`` sees an observation and answers with an action; its optional hooks 
 always calls them and never asks whether an agent has them. An ``AgentFactory`` builds agents
 (``factory(env, seed, **options)``), names the options it takes (so a wrong
 ``--agent-option`` is refused before any episode runs) and answers per-task questions
-(``observation_size``, ``observation_framing``, ``provenance``) with defaults that say nothing.
+(``observation_size``, ``observation_framing``, ``provenance``) with defaults that say nothing;
+``set_threads`` fixes how many threads its agents compute with (nothing by default).
 
 Third-party agents plug in the old way too: the registry wraps a plain function registered as
 an agent entry point in a ``FunctionFactory`` (it takes any option and answers every question
@@ -109,6 +110,12 @@ class AgentFactory(ABC):
         """What the agent loads on ``task`` (checkpoint folders, trained steps, weight
         hashes) for the run's metadata; None without such a record (the default)."""
         return None
+
+    def set_threads(self, n: int) -> None:
+        """Compute with ``n`` threads (e.g. ``torch.set_num_threads``) in this process: the
+        evaluator calls it before building each episode's agent, with the same ``n`` in one
+        process and in its workers, so the worker count cannot change the arithmetic. Nothing
+        by default (an agent without a thread pool)."""
 
 
 class FunctionFactory(AgentFactory):

@@ -14,6 +14,7 @@ from typing import Sequence
 
 from sandbox.evaluate import (TASK_DEFAULT, AgentBuildError, EvalConfig, EvalConfigError,
                               check_config, evaluate, parse_tasks)
+from sandbox.output_lock import OutputBusyError
 from sandbox.registry import UnknownNameError, agent_description, agent_names
 from sandbox.registry import tasks as registered_tasks
 from sandbox.render import DEFAULT_FRAMING, FRAMINGS
@@ -124,6 +125,12 @@ def _add_eval(sub) -> None:
     ev.add_argument("--caption", action="store_true",
                     help="add the instruction as a caption band under the videos")
     ev.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    ev.add_argument("--agent-threads", type=_positive_int, default=1, metavar="N",
+                    help="threads each episode's agent computes with (torch), the same with "
+                    "any --workers so results do not depend on it (default: 1)")
+    ev.add_argument("--resume", action="store_true",
+                    help="continue an interrupted run in --out (same arguments): keep its "
+                    "finished episodes, run the missing ones")
 
 
 def _add_generate(sub) -> None:
@@ -196,6 +203,8 @@ def _generate(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
         info = generate(config)
     except (UnknownNameError, ValueError) as e:
         parser.exit(2, f"sandbox generate: error: {e}\n")
+    except OutputBusyError as e:
+        parser.exit(1, f"sandbox generate: error: {e}\n")
     report = info["_report"]
     print(f"{report['kept']} episodes ({info['total_frames']} frames) in {args.out}, from "
           f"{report['attempts']} attempts ({report['failed']} failed); "
@@ -281,7 +290,8 @@ def _eval(args: argparse.Namespace, argv: Sequence[str], parser: argparse.Argume
         seed=args.seed, workers=args.workers, max_steps=args.max_steps,
         image_size=args.image_size, framing=args.framing, video=not args.no_video,
         caption=args.caption, progress=not args.no_progress, agent_options=options,
-        suite=args.suite, argv=tuple(argv),
+        suite=args.suite, agent_threads=args.agent_threads, resume=args.resume,
+        argv=tuple(argv),
     )
     try:
         check_config(config)
@@ -289,8 +299,12 @@ def _eval(args: argparse.Namespace, argv: Sequence[str], parser: argparse.Argume
         parser.exit(2, f"sandbox eval: error: {e}\n")
     try:
         results = evaluate(config)
-    except AgentBuildError as e:
+    except EvalConfigError as e:         # e.g. an unwritable --out, a resume of other settings
+        parser.exit(2, f"sandbox eval: error: {e}\n")
+    except (AgentBuildError, OutputBusyError) as e:
         parser.exit(1, f"sandbox eval: error: {e}\n")
+    except KeyboardInterrupt:            # the finished episodes' results are written
+        return 130
     agg = results["aggregated"]
     low, high = agg["wilson_95"]
     print(f"{agg['successes']}/{agg['episodes']} episodes succeeded "

@@ -11,6 +11,13 @@ Outputs in the ``out`` folder, each written under a temporary name and renamed:
 ``results.json`` (``metadata``, ``per_episode``, ``per_task``, ``aggregated``),
 ``results.md`` (a per-task table), ``success.png`` (success rates with Wilson intervals) and
 ``{task}_{episode}_{success|failure}.mp4`` per episode unless video is off.
+
+One run writes into a folder at a time (``sandbox.output_lock``); the folder is checked to be
+writable before the first episode. A run stopped by Ctrl-C or SIGTERM writes the finished
+episodes' results, marked ``metadata.partial`` with the ``missing_episodes``, and
+``EvalConfig.resume`` continues it: the episodes already in ``results.json`` (same task,
+episode and seed, same run settings) are kept and only the missing ones run, so the final
+results are those of one uninterrupted run.
 """
 
 from __future__ import annotations
@@ -42,9 +49,11 @@ from tqdm import tqdm
 import sandbox
 from sandbox.atomic import atomic_path, write_text_atomic
 from sandbox.episode import EpisodeSpec, run_episode
+from sandbox.output_lock import output_lock
 from sandbox.registry import (NO_PREFERENCE, UnknownNameError, agent_names,
                               agent_observation_framing, agent_observation_size,
-                              agent_provenance, check_agent_options, get_task, make_agent)
+                              agent_provenance, check_agent_options, get_task, make_agent,
+                              set_agent_threads)
 from sandbox.render import DEFAULT_FRAMING, check_framing_name
 from sandbox.suites import get_suite
 from sandbox.video import CODEC, DEFAULT_FPS, PIX_FMT, write_video
@@ -86,6 +95,8 @@ class EvalConfig:
     progress: bool = True
     agent_options: tuple[tuple[str, str], ...] = ()   # (key, value) pairs for the factory
     suite: str | None = None                           # a named grid (sandbox.suites)
+    agent_threads: int = 1          # torch threads per episode's agent, in every worker count
+    resume: bool = False            # keep the episodes already in out/results.json
     argv: tuple[str, ...] | None = field(default=None, compare=False)
 
 
@@ -130,7 +141,7 @@ def check_config(config: EvalConfig) -> None:
     if not config.tasks:
         raise EvalConfigError("no task given")
     for name, value in (("episodes", config.episodes), ("workers", config.workers),
-                        ("max_steps", config.max_steps)):
+                        ("max_steps", config.max_steps), ("agent_threads", config.agent_threads)):
         if value <= 0:
             raise EvalConfigError(f"{name} must be positive, got {value}")
     if config.seed < 0:
@@ -249,6 +260,8 @@ class EpisodeRunner:
     def __call__(self, spec: EpisodeSpec) -> dict[str, Any]:
         env = self.env(spec.task)
         try:
+            # the same thread count in one process and in N workers: the same arithmetic
+            set_agent_threads(spec.agent, self.config.agent_threads)
             agent = make_agent(spec.agent, get_task(spec.task), env, spec.agent_seed,
                                dict(self.config.agent_options))
         except (ImportError, AttributeError, UnknownNameError, ValueError, OSError) as e:
@@ -447,37 +460,85 @@ class LiveBar:
         self.bar.set_postfix(postfix, refresh=refresh)
 
 
-def run_with_progress(config: EvalConfig, specs: list[EpisodeSpec]) -> list[dict[str, Any]]:
-    """Every episode's result (in the order they finished), under a progress bar unless
-    ``config.progress`` is off."""
+def run_with_progress(config: EvalConfig, specs: list[EpisodeSpec],
+                      done: list[dict[str, Any]]) -> None:
+    """Run ``specs``, appending each episode's result to ``done`` as it finishes (so an
+    interrupted run keeps the finished ones), under a progress bar unless ``config.progress``
+    is off."""
     # Redraw at most every 5 s when stderr is a log file rather than a terminal.
     tty = sys.stderr.isatty()
     interval = 0.1 if tty else 5.0
-    done: list[dict[str, Any]] = []
     with tqdm(total=len(specs), unit="ep", desc=f"eval {config.agent}", dynamic_ncols=True,
               disable=not config.progress, mininterval=interval) as bar:
         live = LiveBar(bar)
         on_step = live.step if config.progress else None
-        for item in _iter_results(config, specs, on_step, every=0.5 if tty else interval):
-            done.append(item)
-            live.episode_done(item["entry"])
-    return done
+        # closed here, also when interrupted: the workers stop before the results are written
+        with contextlib.closing(_iter_results(config, specs, on_step,
+                                              every=0.5 if tty else interval)) as results:
+            for item in results:
+                done.append(item)
+                live.episode_done(item["entry"])
+
+
+def check_writable(out: Path) -> None:
+    """Create ``out`` and write and remove a probe file in it, so that a run that cannot save
+    its results is refused before its first episode, naming the folder."""
+    if out.exists() and not out.is_dir():
+        raise EvalConfigError(f"output folder {out} is a file; --out names a folder (created "
+                              f"if needed)")
+    probe = out / f".write-probe.{os.getpid()}"
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as e:
+        raise EvalConfigError(f"cannot write into output folder {out}: "
+                              f"{e.strerror or type(e).__name__}; choose a writable --out") from e
 
 
 def evaluate(config: EvalConfig) -> dict[str, Any]:
-    """Run every episode of ``config``, write the outputs into ``config.out``, return the
-    results (the content of ``results.json``)."""
+    """Run every episode of ``config`` (with ``resume``, those not yet in
+    ``out/results.json``), write the outputs into ``config.out``, return the results (the
+    content of ``results.json``). Ctrl-C or SIGTERM: the finished episodes' results are
+    written, marked partial, and the interruption goes on (KeyboardInterrupt, SystemExit)."""
     check_config(config)
     out = Path(config.out)
-    out.mkdir(parents=True, exist_ok=True)
-    not_run = unbuildable_tasks(config) if config.suite else {}
-    runnable = tuple(t for t in config.tasks if t not in not_run)
-    specs = plan_episodes(replace(config, tasks=runnable))
-    date = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
-    start = time.perf_counter()
-    done = run_with_progress(config, specs)
-    eval_s = time.perf_counter() - start
+    check_writable(out)
+    with output_lock(out):
+        not_run = unbuildable_tasks(config) if config.suite else {}
+        runnable = tuple(t for t in config.tasks if t not in not_run)
+        specs = plan_episodes(replace(config, tasks=runnable))
+        previous = previous_results(config, out)
+        done = kept_episodes(previous, specs, out, config.video)
+        kept = {(d["entry"]["task"], d["entry"]["episode"]) for d in done}
+        todo = [s for s in specs if (s.task, s.episode) not in kept]
+        date = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+        start = time.perf_counter()
+        stopped: BaseException | None = None
+        try:
+            with terminate_raises():
+                run_with_progress(config, todo, done)
+        except (KeyboardInterrupt, SystemExit) as e:   # keep what finished, then stop
+            stopped = e
+        eval_s = time.perf_counter() - start
+        if previous and kept:              # the earlier run's time, too
+            eval_s += float(previous["metadata"].get("eval_s") or 0.0)
+        results = assemble_results(config, specs, done, not_run, runnable, date, eval_s)
+        results["metadata"]["resumed_episodes"] = len(kept)
+        write_outputs(out, results)
+    if stopped is not None:
+        print(f"\ninterrupted: {len(done)} of {len(specs)} episodes finished; their results are "
+              f"in {out / 'results.json'} (partial); run the same command with --resume to "
+              f"run the others", file=sys.stderr)
+        raise stopped
+    return results
 
+
+def assemble_results(config: EvalConfig, specs: list[EpisodeSpec], done: list[dict[str, Any]],
+                     not_run: dict[str, str], runnable: tuple[str, ...], date: str,
+                     eval_s: float) -> dict[str, Any]:
+    """The content of ``results.json`` from the finished episodes' results; ``metadata``
+    says whether any of ``specs`` is missing (``partial``) and which."""
     order = {task: i for i, task in enumerate(config.tasks)}
     done.sort(key=lambda d: (order[d["entry"]["task"]], d["entry"]["episode"]))
     per_episode = [d["entry"] for d in done]
@@ -495,18 +556,110 @@ def evaluate(config: EvalConfig) -> dict[str, Any]:
     if stages:  # where the agent's time went (encode / sample / idm ...), summed over episodes
         overall["agent_seconds"] = {k: float(sum(d["agent_s"].get(k, 0.0) for d in done))
                                     for k in stages}
+    finished = {(e["task"], e["episode"]) for e in per_episode}
+    missing = [{"task": s.task, "episode": s.episode, "seed": s.seed} for s in specs
+               if (s.task, s.episode) not in finished]
+    metadata = run_metadata(config, date, eval_s, done, runnable)
+    metadata.update(partial=bool(missing), missing_episodes=missing)
     results = {
-        "metadata": run_metadata(config, date, eval_s, done, runnable),
+        "metadata": metadata,
         "per_episode": per_episode,
         "per_task": per_task,
         "aggregated": overall,
+        # what a resumed run needs of the kept episodes beside their entries
+        "timings": [{"task": d["entry"]["task"], "episode": d["entry"]["episode"],
+                     "wall_s": d["wall_s"], "agent_s": d.get("agent_s", {})} for d in done],
     }
     if config.suite:
         results["reference"] = suite_reference(config)
+    return results
+
+
+def write_outputs(out: Path, results: dict[str, Any]) -> None:
+    """results.json, results.md and success.png, each atomically."""
     write_json(out / "results.json", results)
     write_text(out / "results.md", results_markdown(results))
     write_success_plot(out / "success.png", results)
-    return results
+
+
+# -- resuming -------------------------------------------------------------------------------
+def run_settings(config: EvalConfig) -> dict[str, Any]:
+    """What decides a run's per-episode results, as JSON-ready data: a resumed run must have
+    the same (the worker count and the progress bar do not count)."""
+    size = config.image_size
+    return {"tasks": list(config.tasks), "agent": config.agent,
+            "agent_options": [list(p) for p in config.agent_options],
+            "episodes": config.episodes, "seed": config.seed, "max_steps": config.max_steps,
+            "image_size": size if size in (None, TASK_DEFAULT) else list(size),
+            "framing": config.framing, "video": config.video, "caption": config.caption,
+            "agent_threads": config.agent_threads, "suite": config.suite}
+
+
+def previous_results(config: EvalConfig, out: Path) -> dict[str, Any] | None:
+    """The results already in ``out`` that ``config.resume`` continues (None when there are
+    none, or without resume). A partial run is refused without resume (it would be lost), and
+    with resume one of other settings; a complete run is overwritten without resume."""
+    path = out / "results.json"
+    if not path.exists():
+        return None
+    try:
+        previous = json.loads(path.read_text())
+        meta = previous["metadata"]
+    except (OSError, ValueError, KeyError, TypeError) as e:
+        if not config.resume:
+            return None       # not a run's results: overwritten, as before
+        raise EvalConfigError(f"--resume: {path} cannot be read ({e}); choose another --out "
+                              f"or remove it") from e
+    if not config.resume:
+        if meta.get("partial"):
+            raise EvalConfigError(
+                f"{out} holds an interrupted run ({len(previous.get('per_episode', []))} "
+                f"episodes done, {len(meta.get('missing_episodes', []))} missing): continue it "
+                f"with --resume and the same arguments, or choose another --out")
+        return None
+    check_same_settings(meta, config, path)
+    return previous
+
+
+def check_same_settings(meta: dict[str, Any], config: EvalConfig, path: Path) -> None:
+    """Refuse to resume the run of ``path`` with other settings, naming each that differs."""
+    before = meta.get("run_settings")
+    if before is None:
+        raise EvalConfigError(f"--resume: {path} records no run settings (written before "
+                              f"runs could be resumed); choose another --out")
+    now = json.loads(json.dumps(run_settings(config)))
+    differ = [f"{k} {before.get(k)!r} (now {v!r})" for k, v in now.items()
+              if before.get(k) != v]
+    if differ:
+        raise EvalConfigError(f"--resume: the run in {path.parent} was made with other "
+                              f"settings: {'; '.join(differ)}; resume with the same arguments "
+                              f"or choose another --out")
+
+
+def kept_episodes(previous: dict[str, Any] | None, specs: list[EpisodeSpec], out: Path,
+                  video: bool) -> list[dict[str, Any]]:
+    """The episodes of ``previous`` that ``specs`` plan (same task, episode and seed), with
+    their video where the run writes videos, as results of this run."""
+    if previous is None:
+        return []
+    meta = previous["metadata"]
+    planned = {(s.task, s.episode): s.seed for s in specs}
+    timings = {(t["task"], t["episode"]): t for t in previous.get("timings", [])}
+    kept = []
+    for entry in previous.get("per_episode", []):
+        key = (entry["task"], entry["episode"])
+        if planned.get(key) != entry["seed"]:
+            continue
+        if video and not (entry.get("video") and (out / entry["video"]).is_file()):
+            continue                                   # its video is gone: run it again
+        timing = timings.get(key, {})
+        task = entry["task"]
+        kept.append({"entry": entry, "wall_s": timing.get("wall_s", float("nan")),
+                     "agent_s": timing.get("agent_s", {}),
+                     "image_size": (meta.get("observation_sizes") or {}).get(task),
+                     "framing": (meta.get("framings") or {}).get(task),
+                     "agent_settings": (meta.get("agent_settings") or {}).get(task)})
+    return kept
 
 
 # -- reporting --------------------------------------------------------------------------------
@@ -570,6 +723,8 @@ def run_metadata(config: EvalConfig, date: str, eval_s: float, done: list[dict[s
         "video": ({"fps": "task's frame rate (LanguageTable 10, CLIPort 20)", "codec": CODEC,
                    "pix_fmt": PIX_FMT, "caption": config.caption} if config.video else None),
         "workers": min(config.workers, len(config.tasks) * config.episodes),
+        "agent_threads": config.agent_threads,
+        "run_settings": run_settings(config),
         "gl_backend": sandbox.GL_BACKEND,
         "date": date,
         "eval_s": eval_s,
@@ -642,6 +797,9 @@ def results_markdown(results: dict[str, Any]) -> str:
         lines.append(f"- agent settings ({', '.join(tasks)}): {text}")
     if meta["command"]:
         lines.append(f"- command: `{meta['command']}`")
+    if meta.get("partial"):
+        lines.append(f"- **partial**: interrupted with {len(meta['missing_episodes'])} episodes "
+                     f"not run; run the same command with `--resume` to run them")
     ref = results.get("reference")
     paper = ref["paper_pc_success"] if ref else None
     if ref:
@@ -695,7 +853,8 @@ def write_success_plot(path: Path, results: dict[str, Any]) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt  # after choosing the headless backend
 
-    names = [n for n, a in results["per_task"].items() if not a.get("not_run")]
+    names = [n for n, a in results["per_task"].items()
+             if not a.get("not_run") and a["episodes"]]   # an interrupted run may have none
     aggs = [results["per_task"][n] for n in names]
     paper = (results.get("reference") or {}).get("paper_pc_success") or {}
     rates = np.array([a["success_rate"] for a in aggs])

@@ -177,6 +177,13 @@ def check_agent_options(name: str, task: TaskSpec, options: Mapping[str, Any]) -
                          f"{valid}")
 
 
+def set_agent_threads(name: str, n: int) -> None:
+    """Tell agent ``name``'s factory to compute with ``n`` threads from now on in this process
+    (``AgentFactory.set_threads``; the oracle has none to set)."""
+    if name != ORACLE:
+        _factory(name).set_threads(n)
+
+
 def make_agent(name: str, task: TaskSpec, env: "gym.Env", seed: int,
                options: dict[str, str] | None = None) -> Agent:
     """Build agent ``name`` for ``task`` on ``env``; errors list the valid names. What the

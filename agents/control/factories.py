@@ -23,6 +23,8 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
+import torch
+
 from agents import cliport_state
 from agents.checkpoint import (CheckpointError, framing, image_size, read_config, read_manifest,
                                resolve, weights_digest)
@@ -242,6 +244,10 @@ class _ControlFactory(AgentFactory):
 
     def provenance(self, task: TaskSpec) -> dict[str, Any]:
         return _provenance(self.name, task)
+
+    def set_threads(self, n: int) -> None:
+        """torch's intra-op threads: results then do not depend on how many workers ran."""
+        torch.set_num_threads(n)
 
 
 def _factory(name: str, ground_truth: bool, description: str) -> _ControlFactory:

@@ -45,6 +45,7 @@ from sandbox.dataset.rollout import rollout
 from sandbox.dataset.shard_writer import ShardWriter
 from sandbox.dataset.staging import clean_staging
 from sandbox.evaluate import episode_seed, terminate_raises, worker_environ
+from sandbox.output_lock import output_lock
 from sandbox.registry import (NO_PREFERENCE, UnknownNameError, agent_names,
                               agent_observation_framing, agent_observation_size, get_task,
                               make_agent, tasks)
@@ -398,7 +399,13 @@ def generate(cfg: GenerateConfig,
     task = resolve_task(cfg.task, cfg.split)
     _check_agents(cfg, task)
     root = Path(cfg.out)
-    root.mkdir(parents=True, exist_ok=True)
+    with output_lock(root):     # one writer per dataset folder (a second run is refused)
+        return _generate_locked(cfg, task, root, on_progress)
+
+
+def _generate_locked(cfg: GenerateConfig, task: str, root: Path,
+                     on_progress: Callable[[GenerateProgress], None] | None) -> dict[str, Any]:
+    """``generate`` once it holds the folder's lock."""
     cfg = _settle(cfg, task, root)
     clean_staging(root)
     done = done_shards(root)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import importlib.util
 import dataclasses
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -19,6 +20,7 @@ from sandbox.evaluate import (
     EpisodeRunner, EvalConfig, EvalConfigError, check_config, episode_seed,
     failures_goal_distance, parse_tasks, plan_episodes,
 )
+from sandbox.output_lock import LOCK_NAME
 from sandbox.registry import UnknownNameError, get_task, make_agent
 from sandbox.video import write_video
 from sandbox.wilson import wilson_interval
@@ -28,10 +30,12 @@ av = pytest.importorskip("av")
 TASK = "lt-block4-b2b"
 MAX_STEPS = 15
 HAS_ORACLE = importlib.util.find_spec("tasks.language_table.oracle") is not None
+ROOT = Path(__file__).resolve().parents[2]
+ENV = {**os.environ, "PYTHONPATH": str(ROOT)}   # this checkout's code, from any cwd
 
 
 def sandbox_cli(*args: str, cwd: Path, check: bool = True) -> subprocess.CompletedProcess:
-    proc = subprocess.run([sys.executable, "-m", "sandbox", *args], cwd=cwd,
+    proc = subprocess.run([sys.executable, "-m", "sandbox", *args], cwd=cwd, env=ENV,
                           capture_output=True, text=True, timeout=600)
     if check and proc.returncode != 0:
         raise AssertionError(f"sandbox {' '.join(args)} failed ({proc.returncode}):\n"
@@ -218,7 +222,7 @@ def test_cli_eval_writes_results_videos_table_and_plot(one_worker_run):
     assert f"- observations: {TASK} 180x320" in table
     png = (out / "success.png").read_bytes()
     assert png.startswith(b"\x89PNG") and len(png) > 1000
-    assert not [p for p in out.iterdir() if p.name.startswith(".")]  # no temp files left
+    assert [p.name for p in out.iterdir() if p.name.startswith(".")] == [LOCK_NAME]  # no temp
 
 
 def test_plot_distances_reads_the_runs_goal_distances(one_worker_run, tmp_path):
@@ -330,18 +334,20 @@ def _pool_workers(parent: int) -> list[int]:
 
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs Linux /proc")
 @pytest.mark.parametrize("command, written", [
-    (["eval", "--agent", "random", "--no-video"], "results.json"),
+    (["eval", "--agent", "random", "--no-video"], "results.md.partial"),
     (["generate", "--image-size", "32"], "meta/info.json")])
 def test_sigterm_stops_the_worker_pool_with_the_run(command, written, tmp_path):
     """An eval or a dataset run stopped with SIGTERM (``kill``, a job scheduler) takes its
     workers with it before it exits (without this they ran on to the end of their episode or
-    shard), and leaves no half-written results."""
+    shard), and leaves no half-written results: an eval writes the finished episodes' results,
+    marked partial (tests/sandbox/test_eval_reliability.py), a dataset no info.json."""
     import signal
     import time
 
     proc = subprocess.Popen([sys.executable, "-m", "sandbox", *command, "--task", TASK,
                              "--episodes", "200", "--workers", "2", "--out", "out"],
-                            cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                            cwd=tmp_path, env=ENV, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
     try:
         deadline = time.monotonic() + 180
         while len(workers := _pool_workers(proc.pid)) < 2:
@@ -354,7 +360,11 @@ def test_sigterm_stops_the_worker_pool_with_the_run(command, written, tmp_path):
                  and not (Path(f"/proc/{w}/stat").read_text().rsplit(")", 1)[1].split()[0]
                           == "Z")]
         assert alive == [], f"workers {alive} outlived the run"
-        assert not (tmp_path / "out" / written).exists()
+        if written.endswith(".partial"):
+            meta = json.loads((tmp_path / "out" / "results.json").read_text())["metadata"]
+            assert meta["partial"] is True and meta["missing_episodes"]
+        else:
+            assert not (tmp_path / "out" / written).exists()
     finally:
         proc.kill()
 
