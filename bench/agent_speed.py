@@ -100,10 +100,13 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--sampling-steps", type=int, default=None,
                     help="DDIM steps per plan (default: the checkpoint's, 50)")
+    ap.add_argument("--threads", type=int, default=2,
+                    help="torch threads of the one-process run (default: 2; the evaluator's "
+                    "--agent-threads defaults to 1)")
     ap.add_argument("--out", type=Path, default=Path("bench/results/agent_speed.json"))
     args = ap.parse_args()
     options = {} if args.sampling_steps is None else {"sampling_steps": str(args.sampling_steps)}
-    torch.set_num_threads(2)
+    torch.set_num_threads(args.threads)
     single = one_process(args.agent, args.episodes, options)
     print(json.dumps(single, indent=2))
     many = pool(args.agent, 2 * args.episodes, args.workers, options) if args.workers > 1 \
@@ -111,7 +114,7 @@ def main() -> None:
     if many:
         print(json.dumps(many, indent=2))
     out = {"agent": args.agent, "task": TASK, "options": options, "one_process": single,
-           "workers": many, "torch_threads_one_process": 2,
+           "workers": many, "torch_threads_one_process": args.threads,
            "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores",
            "date": datetime.now(timezone.utc).isoformat(timespec="seconds")}
     args.out.parent.mkdir(parents=True, exist_ok=True)

@@ -496,6 +496,13 @@ def check_writable(out: Path) -> None:
                               f"{e.strerror or type(e).__name__}; choose a writable --out") from e
 
 
+def remove_debris(out: Path) -> None:
+    """Temporary files a killed run left (a worker stopped while it wrote a video): the caller
+    holds the folder's lock, so no run is writing them."""
+    for path in [*out.glob(".*.tmp"), *out.glob(".*.tmp.*")]:
+        path.unlink(missing_ok=True)
+
+
 def evaluate(config: EvalConfig) -> dict[str, Any]:
     """Run every episode of ``config`` (with ``resume``, those not yet in
     ``out/results.json``), write the outputs into ``config.out``, return the results (the
@@ -505,6 +512,7 @@ def evaluate(config: EvalConfig) -> dict[str, Any]:
     out = Path(config.out)
     check_writable(out)
     with output_lock(out):
+        remove_debris(out)
         not_run = unbuildable_tasks(config) if config.suite else {}
         runnable = tuple(t for t in config.tasks if t not in not_run)
         specs = plan_episodes(replace(config, tasks=runnable))

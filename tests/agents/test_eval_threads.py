@@ -28,7 +28,7 @@ def _eval(out: Path, agent: str, workers: int, *extra: str) -> dict:
 
 
 @pytest.mark.parametrize("agent, extra", [
-    ("slotdit-state", ("--max-steps", "20")),
+    ("slotdit-state", ("--agent-option", "sampling_steps=2", "--max-steps", "20")),
     ("slotdit", ("--agent-option", "sampling_steps=2", "--max-steps", "20")),
 ])
 def test_workers_do_not_change_the_slotdit_agents_results(agent, extra, tmp_path):

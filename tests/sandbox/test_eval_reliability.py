@@ -129,7 +129,14 @@ def test_sigterm_saves_the_finished_episodes(tmp_path):
     out = tmp_path / "run"
     rc = _interrupt(_args("run", "--workers", "2"), tmp_path, out, signal.SIGTERM, after=2)
     assert rc == 128 + signal.SIGTERM
-    _check_partial(out, 8)
+    partial = _check_partial(out, 8)
+    proc = _run(_args("run", "--resume", "--workers", "2"), cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    resumed = _results(out)
+    assert resumed["metadata"]["partial"] is False
+    assert all(e in resumed["per_episode"] for e in partial["per_episode"])
+    # a worker stopped while writing its video left a temporary file: the next run removes it
+    assert not [p for p in out.iterdir() if p.name.startswith(".") and p.name != LOCK]
 
 
 def _holding(args: list[str], cwd: Path, out: Path) -> subprocess.Popen:
