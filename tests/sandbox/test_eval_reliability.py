@@ -70,10 +70,16 @@ def test_an_unwritable_out_is_refused_before_the_first_episode(read_only, tmp_pa
     assert "Traceback" not in proc.stderr and (tmp_path / "afile").read_text() == "x"
 
 
+def _hear_ctrl_c() -> None:
+    """In the child: SIGINT as at a terminal, even where the tests run in the background
+    (which ignores it, and Python then keeps it ignored)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _interrupt(args: list[str], cwd: Path, out: Path, sig: int, after: int) -> int:
     """Start ``args``, send ``sig`` once ``after`` episodes' videos are written; its rc."""
     proc = subprocess.Popen(args, cwd=cwd, env=ENV, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.PIPE, text=True)
+                            stderr=subprocess.PIPE, text=True, preexec_fn=_hear_ctrl_c)
     try:
         deadline = time.monotonic() + 300
         while not (out.is_dir() and len(_videos(out)) >= after):
