@@ -382,6 +382,8 @@ def _iter_results(config: EvalConfig, specs: list[EpisodeSpec],
     """Each episode's result as it finishes; ``on_step`` hears the running episodes' steps
     (each worker's reports at most one every ``every`` seconds after an episode's first)."""
     workers = min(config.workers, len(specs))
+    if workers == 0:                    # e.g. a resumed run that had finished
+        return
     if workers == 1:
         report = None if on_step is None else Throttle(
             lambda spec, steps: on_step(spec.task, spec.episode, steps), every)

@@ -129,6 +129,10 @@ def test_ctrl_c_saves_the_finished_episodes_and_resume_finishes_the_run(tmp_path
         assert resumed["per_task"][TASK][key] == whole["per_task"][TASK][key]
     assert sorted(p.name for p in _videos(out)) == sorted(p.name for p in _videos(tmp_path / "whole"))
     assert not [p for p in out.iterdir() if p.name.startswith(".") and p.name != LOCK]
+    proc = _run(_args("run", "--resume", "--workers", "2"), cwd=tmp_path)   # nothing to run
+    assert proc.returncode == 0, proc.stderr
+    assert _results(out)["per_episode"] == whole["per_episode"]
+    assert _results(out)["metadata"]["resumed_episodes"] == 8
 
 
 def test_sigterm_saves_the_finished_episodes(tmp_path):
