@@ -23,13 +23,13 @@ setup: $(STAMP)
 # table and a bar chart for each. A few episodes only: a sample, not a measurement.
 DEMO_TASKS := lt-block4-b2b,lt-block8-b2bR,lt-block8-separate,lt-nchoosek-test-b2R,cliport-unseen
 demo: $(STAMP)
-	@echo "== demo 1/3: the scripted oracle, 5 tasks x 4 episodes (about 1 min on 2 cores) -> runs/demo"
+	@echo "== demo 1/3: the scripted oracle, 5 tasks x 4 episodes (about 10 s on 2 cores) -> runs/demo"
 	$(VPY) -m sandbox eval --task $(DEMO_TASKS) --agent oracle --episodes 4 --seed 0 --workers 2 \
 	  --caption --out runs/demo
-	@echo "== demo 2/3: slotdit-state (SlotDiT on privileged state slots), lt-block4-b2b x 6 episodes (about 1-2 min) -> runs/demo-slotdit-state"
+	@echo "== demo 2/3: slotdit-state (SlotDiT on privileged state slots), lt-block4-b2b x 6 episodes (about 20 s) -> runs/demo-slotdit-state"
 	$(VPY) -m sandbox eval --task lt-block4-b2b --agent slotdit-state --episodes 6 --seed 0 \
 	  --workers 2 --agent-option sampling_steps=10 --caption --out runs/demo-slotdit-state
-	@echo "== demo 3/3: slotdit (the paper's image agent), lt-block4-b2b x 6 episodes (about 2-3 min) -> runs/demo-slotdit"
+	@echo "== demo 3/3: slotdit (the paper's image agent), lt-block4-b2b x 6 episodes (about 2 min) -> runs/demo-slotdit"
 	$(VPY) -m sandbox eval --task lt-block4-b2b --agent slotdit --episodes 6 --seed 0 --workers 2 \
 	  --agent-option sampling_steps=10 --caption --out runs/demo-slotdit
 	@cat runs/demo/results.md runs/demo-slotdit-state/results.md runs/demo-slotdit/results.md
