@@ -28,6 +28,7 @@ def _eval(out: Path, agent: str, workers: int, *extra: str) -> dict:
 
 
 @pytest.mark.parametrize("agent, extra", [
+    ("oracle", ("--max-steps", "40")),
     ("slotdit-state", ("--agent-option", "sampling_steps=2", "--max-steps", "20")),
     ("slotdit", ("--agent-option", "sampling_steps=2", "--max-steps", "20")),
 ])
