@@ -185,12 +185,12 @@ def unbuildable_tasks(config: EvalConfig) -> dict[str, str]:
     return out
 
 
-def check_agent_loads(config: EvalConfig, tasks: Sequence[str]) -> None:
+def check_agent_loads(config: EvalConfig, tasks: Sequence[str]) -> dict[str, Any]:
     """Ask the agent what it loads on each task (``AgentFactory.provenance``) before any episode
     runs: a factory that verifies its checkpoints there (e.g. damaged weights) stops the run
-    with ``AgentBuildError`` naming the file, before any episode or result is written."""
-    for task in tasks:
-        ask_agent(agent_provenance, config.agent, task)
+    with ``AgentBuildError`` naming the file, before any episode or result is written. Returns
+    task -> that record, for the run's metadata (``agent_checkpoints``)."""
+    return {task: ask_agent(agent_provenance, config.agent, task) for task in tasks}
 
 
 def ask_agent(hook: Callable[[str, str], Any], agent: str, task: str) -> Any:
@@ -533,7 +533,7 @@ def evaluate(config: EvalConfig) -> dict[str, Any]:
         remove_debris(out)
         not_run = unbuildable_tasks(config) if config.suite else {}
         runnable = tuple(t for t in config.tasks if t not in not_run)
-        check_agent_loads(config, runnable)
+        checkpoints = check_agent_loads(config, runnable)
         specs = plan_episodes(replace(config, tasks=runnable))
         previous = previous_results(config, out)
         done = kept_episodes(previous, specs, out, config.video)
@@ -550,7 +550,8 @@ def evaluate(config: EvalConfig) -> dict[str, Any]:
         eval_s = time.perf_counter() - start
         if previous and kept:              # the earlier run's time, too
             eval_s += float(previous["metadata"].get("eval_s") or 0.0)
-        results = assemble_results(config, specs, done, not_run, runnable, date, eval_s)
+        results = assemble_results(config, specs, done, not_run, runnable, date, eval_s,
+                                   checkpoints)
         results["metadata"]["resumed_episodes"] = len(kept)
         write_outputs(out, results)
     if stopped is not None:
@@ -563,7 +564,7 @@ def evaluate(config: EvalConfig) -> dict[str, Any]:
 
 def assemble_results(config: EvalConfig, specs: list[EpisodeSpec], done: list[dict[str, Any]],
                      not_run: dict[str, str], runnable: tuple[str, ...], date: str,
-                     eval_s: float) -> dict[str, Any]:
+                     eval_s: float, checkpoints: dict[str, Any]) -> dict[str, Any]:
     """The content of ``results.json`` from the finished episodes' results; ``metadata``
     says whether any of ``specs`` is missing (``partial``) and which."""
     order = {task: i for i, task in enumerate(config.tasks)}
@@ -586,7 +587,7 @@ def assemble_results(config: EvalConfig, specs: list[EpisodeSpec], done: list[di
     finished = {(e["task"], e["episode"]) for e in per_episode}
     missing = [{"task": s.task, "episode": s.episode, "seed": s.seed} for s in specs
                if (s.task, s.episode) not in finished]
-    metadata = run_metadata(config, date, eval_s, done, runnable)
+    metadata = run_metadata(config, date, eval_s, done, runnable, checkpoints)
     metadata.update(partial=bool(missing), missing_episodes=missing)
     results = {
         "metadata": metadata,
@@ -730,7 +731,7 @@ def _version(package: str) -> str | None:
 
 
 def run_metadata(config: EvalConfig, date: str, eval_s: float, done: list[dict[str, Any]],
-                 runnable: tuple[str, ...]) -> dict[str, Any]:
+                 runnable: tuple[str, ...], checkpoints: dict[str, Any]) -> dict[str, Any]:
     argv = list(config.argv) if config.argv is not None else None
     return {
         "command": shlex.join(["sandbox", *argv]) if argv is not None else None,
@@ -764,7 +765,7 @@ def run_metadata(config: EvalConfig, date: str, eval_s: float, done: list[dict[s
         # the agent's options with its defaults resolved (None for agents that do not say)
         "agent_settings": {d["entry"]["task"]: d.get("agent_settings") for d in done},
         # which weights the agent ran with (None for agents without checkpoints)
-        "agent_checkpoints": {t: agent_provenance(config.agent, t) for t in runnable},
+        "agent_checkpoints": {t: checkpoints[t] for t in runnable},
     }
 
 

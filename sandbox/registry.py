@@ -101,17 +101,23 @@ _tasks: dict[str, TaskSpec] | None = None
 _agents: dict[str, AgentFactory] | None = None
 
 
+def named_entry_points(group: str, what: str) -> dict[str, Any]:
+    """The items (each with a ``name``) that the functions registered under entry-point
+    ``group`` return, by name; ``what`` names them in the error for a name registered twice."""
+    found: dict[str, Any] = {}
+    for ep in entry_points(group=group):
+        for item in ep.load()():
+            if item.name in found:
+                raise ValueError(f"{what} {item.name!r} registered twice (by {ep.value})")
+            found[item.name] = item
+    return found
+
+
 def tasks() -> dict[str, TaskSpec]:
     """All registered tasks by name (loaded once from entry points)."""
     global _tasks
     if _tasks is None:
-        found: dict[str, TaskSpec] = {}
-        for ep in entry_points(group=TASK_GROUP):
-            for spec in ep.load()():
-                if spec.name in found:
-                    raise ValueError(f"task {spec.name!r} registered twice (by {ep.value})")
-                found[spec.name] = spec
-        _tasks = found
+        _tasks = named_entry_points(TASK_GROUP, "task")
     return _tasks
 
 

@@ -9,9 +9,8 @@ Suites come from entry points, as tasks do: a package declares
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from importlib.metadata import entry_points
 
-from sandbox.registry import UnknownNameError
+from sandbox.registry import UnknownNameError, named_entry_points
 
 SUITE_GROUP = "sandbox.suites"
 
@@ -34,13 +33,7 @@ def suites() -> dict[str, Suite]:
     """All registered suites by name (loaded once from entry points)."""
     global _suites
     if _suites is None:
-        found: dict[str, Suite] = {}
-        for ep in entry_points(group=SUITE_GROUP):
-            for suite in ep.load()():
-                if suite.name in found:
-                    raise ValueError(f"suite {suite.name!r} registered twice (by {ep.value})")
-                found[suite.name] = suite
-        _suites = found
+        _suites = named_entry_points(SUITE_GROUP, "suite")
     return _suites
 
 

@@ -253,19 +253,21 @@ class _ControlFactory(AgentFactory):
         torch.set_num_threads(n)
 
 
-def _factory(name: str, ground_truth: bool, description: str) -> _ControlFactory:
-    return _ControlFactory(name, ground_truth, description)
-
-
-make_slotdit_agent = _factory("slotdit", False, "image slots of the shipped slot model, "
-                              "SlotDiT on them, the IDM")
-make_slotdit_state_agent = _factory("slotdit-state", False, "the SlotDiT pipeline on "
-                                    "privileged state slots")
-make_gt_slots_agent = _factory("gt-slots", True, "the oracle's true future image slots "
-                               "instead of SlotDiT, then the IDM (the upper bound)")
-make_gt_slots_state_agent = _factory("gt-slots-state", True, "the oracle's true future state "
-                                     "slots instead of SlotDiT, then the IDM")
-make_slotdit_readout_agent = _factory("slotdit-readout", False, "image slots read out to "
-                                      "object states, then the state SlotDiT and IDM")
-make_gt_slots_readout_agent = _factory("gt-slots-readout", True, "image slots read out to "
-                                       "object states, the oracle's future instead of SlotDiT")
+make_slotdit_agent = _ControlFactory(
+    "slotdit", False,
+    "image slots of the shipped slot model, SlotDiT on them, the IDM")
+make_slotdit_state_agent = _ControlFactory(
+    "slotdit-state", False,
+    "the SlotDiT pipeline on privileged state slots")
+make_gt_slots_agent = _ControlFactory(
+    "gt-slots", True,
+    "the oracle's true future image slots instead of SlotDiT, then the IDM (the upper bound)")
+make_gt_slots_state_agent = _ControlFactory(
+    "gt-slots-state", True,
+    "the oracle's true future state slots instead of SlotDiT, then the IDM")
+make_slotdit_readout_agent = _ControlFactory(
+    "slotdit-readout", False,
+    "image slots read out to object states, then the state SlotDiT and IDM")
+make_gt_slots_readout_agent = _ControlFactory(
+    "gt-slots-readout", True,
+    "image slots read out to object states, the oracle's future instead of SlotDiT")
