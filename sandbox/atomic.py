@@ -1,40 +1,14 @@
-"""Write files under a temporary name and rename on success, so no reader sees half a file;
-and the test hook that kills a process at a named point between such writes."""
+"""Write files under a temporary name and rename on success, so no reader sees half a file."""
 
 from __future__ import annotations
 
 import contextlib
-import multiprocessing as mp
 import os
 import re
-import signal
-from collections import Counter
 from pathlib import Path
 from typing import Iterator
 
-KILL_AT_ENV = "SANDBOX_KILL_AT"
-_reached: Counter[str] = Counter()
-
-
-def kill_point(stage: str) -> None:
-    """A test hook, called at each stage boundary of writing a dataset: with
-    ``SANDBOX_KILL_AT=<stage>[:<n>]`` set, the process SIGKILLs itself when ``stage`` is reached
-    for the n-th time (n = 1 if omitted; counted per process), as a crash there would. In a
-    worker process it kills its parent (the main process) first, so the whole run dies there.
-    Without the variable it does nothing."""
-    wanted = os.environ.get(KILL_AT_ENV)
-    if not wanted:
-        return
-    name, _, n = wanted.partition(":")
-    if name != stage:
-        return
-    _reached[stage] += 1
-    if _reached[stage] == int(n or 1):
-        parent = mp.parent_process()
-        if parent is not None and parent.pid is not None:
-            os.kill(parent.pid, signal.SIGKILL)
-        os.kill(os.getpid(), signal.SIGKILL)
-
+from sandbox.faults import fault_point
 
 # atomic_path's temporary names: ".<stem>.<pid>.tmp<suffix>"
 _TEMPORARY = re.compile(r"^\..+\.\d+\.tmp(\.[^.]*)?$")
@@ -65,7 +39,7 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp{path.suffix}")
     try:
         yield tmp
-        kill_point("atomic-write")  # the temporary file complete, not yet renamed
+        fault_point("atomic-write")  # the temporary file complete, not yet renamed
         os.replace(tmp, path)
     finally:
         tmp.unlink(missing_ok=True)

@@ -9,11 +9,13 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+import traceback
 from pathlib import Path
 from typing import Sequence
 
-from sandbox.evaluate import (TASK_DEFAULT, AgentBuildError, EvalConfig, EvalConfigError,
-                              check_config, evaluate, parse_tasks)
+from sandbox.episode_runner import TASK_DEFAULT, AgentBuildError, EpisodeError
+from sandbox.evaluate import EvalConfig, EvalConfigError, check_config, evaluate, parse_tasks
+from sandbox.ray_cluster import DEFAULT_RETRIES, RayUnavailableError
 from sandbox.output_lock import OutputBusyError
 from sandbox.registry import UnknownNameError, agent_description, agent_names
 from sandbox.registry import tasks as registered_tasks
@@ -39,6 +41,25 @@ def _non_negative_int(text: str) -> int:
     if value < 0:
         raise argparse.ArgumentTypeError(f"must be non-negative, got {value}")
     return value
+
+
+def _float(text: str, positive: bool) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not (value > 0 if positive else value >= 0) or value != value:
+        raise argparse.ArgumentTypeError(
+            f"must be {'positive' if positive else 'non-negative'}, got {text}")
+    return value
+
+
+def _positive_float(text: str) -> float:
+    return _float(text, positive=True)
+
+
+def _non_negative_float(text: str) -> float:
+    return _float(text, positive=False)
 
 
 def _image_size(text: str) -> tuple[int, int] | str | None:
@@ -131,6 +152,26 @@ def _add_eval(sub) -> None:
     ev.add_argument("--resume", action="store_true",
                     help="continue an interrupted run in --out (same arguments): keep its "
                     "finished episodes, run the missing ones")
+    _add_ray(ev, "episodes run in Ray actors (the agent's weights loaded once per actor)")
+    ev.add_argument("--ray-actors", type=_positive_int, default=None, metavar="N",
+                    help="with --ray: at most N actors (default: as many as the cluster's "
+                    "CPUs and GPUs allow)")
+
+
+def _add_ray(parser, what: str) -> None:
+    """--ray and the resources each Ray task asks for (eval and generate alike)."""
+    parser.add_argument("--ray", default=None, metavar="ADDRESS",
+                        help=f"run on Ray: {what}; 'local' starts Ray on this machine, 'auto' "
+                        f"joins the cluster `ray start` runs here, HOST:PORT a cluster's head "
+                        f"(needs the ray extra; docs/ray.md)")
+    parser.add_argument("--ray-cpus-per-task", type=_positive_float, default=1.0, metavar="C",
+                        help="with --ray: CPUs each task asks for (default: 1)")
+    parser.add_argument("--ray-gpus-per-task", type=_non_negative_float, default=0.0,
+                        metavar="G", help="with --ray: GPUs each task asks for, e.g. 0.25 for "
+                        "agents that sample on a GPU (--agent-option device=cuda; default: 0)")
+    parser.add_argument("--ray-retries", type=_non_negative_int, default=DEFAULT_RETRIES,
+                        metavar="N", help="with --ray: how often a task whose worker process "
+                        f"died is run again (default: {DEFAULT_RETRIES})")
 
 
 def _add_generate(sub) -> None:
@@ -152,8 +193,7 @@ def _add_generate(sub) -> None:
                           "resizes its full view, crop keeps the centre at its vertical FOV")
     gen.add_argument("--seed", type=_non_negative_int, default=0, help="base seed (default 0)")
     gen.add_argument("--workers", type=_positive_int, default=1, help="local worker processes")
-    gen.add_argument("--ray", default=None, metavar="ADDRESS",
-                     help="run shards as Ray tasks: 'auto', an address, or 'local'")
+    _add_ray(gen, "shards run as Ray tasks, writing into --out (a folder every node sees)")
     gen.add_argument("--shard-attempts", type=_positive_int, default=None,
                      help="episodes attempted per shard (the unit of resumption and of work "
                           "per worker; default: from --episodes, 1 to 25, about 16 shards, "
@@ -187,13 +227,15 @@ def _square_or_hw(text: str) -> tuple[int, int]:
 
 
 def _generate(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
-    from sandbox.dataset.generator import GenerateConfig, generate  # video and parquet stack
+    from sandbox.dataset.generator import (  # video and parquet stack
+        GenerateConfig, ShardError, generate)
 
     try:
         config = GenerateConfig(
             task=args.task, out=args.out, episodes=args.episodes, split=args.split,
             seed=args.seed, image_size=args.image_size, framing=args.framing,
-            workers=args.workers, ray=args.ray,
+            workers=args.workers, ray=args.ray, ray_cpus_per_task=args.ray_cpus_per_task,
+            ray_gpus_per_task=args.ray_gpus_per_task, ray_retries=args.ray_retries,
             shard_attempts=args.shard_attempts, max_steps=args.max_steps,
             prefix_agent=args.prefix_agent, prefix_steps=args.prefix_steps,
             oracle_options=_key_values(args.oracle_option, parser, "generate", "--oracle-option"),
@@ -203,7 +245,10 @@ def _generate(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
         info = generate(config)
     except (UnknownNameError, ValueError) as e:
         parser.exit(2, f"sandbox generate: error: {e}\n")
-    except OutputBusyError as e:
+    except (OutputBusyError, RayUnavailableError) as e:
+        parser.exit(1, f"sandbox generate: error: {e}\n")
+    except ShardError as e:              # the shards done so far stay; the command resumes
+        traceback.print_exception(e)
         parser.exit(1, f"sandbox generate: error: {e}\n")
     report = info["_report"]
     print(f"{report['kept']} episodes ({info['total_frames']} frames) in {args.out}, from "
@@ -291,7 +336,9 @@ def _eval(args: argparse.Namespace, argv: Sequence[str], parser: argparse.Argume
         image_size=args.image_size, framing=args.framing, video=not args.no_video,
         caption=args.caption, progress=not args.no_progress, agent_options=options,
         suite=args.suite, agent_threads=args.agent_threads, resume=args.resume,
-        argv=tuple(argv),
+        ray=args.ray, ray_cpus_per_task=args.ray_cpus_per_task,
+        ray_gpus_per_task=args.ray_gpus_per_task, ray_actors=args.ray_actors,
+        ray_retries=args.ray_retries, argv=tuple(argv),
     )
     try:
         check_config(config)
@@ -301,7 +348,10 @@ def _eval(args: argparse.Namespace, argv: Sequence[str], parser: argparse.Argume
         results = evaluate(config)
     except EvalConfigError as e:         # e.g. an unwritable --out, a resume of other settings
         parser.exit(2, f"sandbox eval: error: {e}\n")
-    except (AgentBuildError, OutputBusyError) as e:
+    except (AgentBuildError, OutputBusyError, RayUnavailableError) as e:
+        parser.exit(1, f"sandbox eval: error: {e}\n")
+    except EpisodeError as e:            # the finished episodes' results are written
+        traceback.print_exception(e)
         parser.exit(1, f"sandbox eval: error: {e}\n")
     except KeyboardInterrupt:            # the finished episodes' results are written
         return 130

@@ -13,6 +13,8 @@ from typing import TYPE_CHECKING, Any, Callable
 
 import numpy as np
 
+from sandbox.faults import fault_point
+
 if TYPE_CHECKING:
     import gymnasium as gym
 
@@ -136,6 +138,7 @@ def run_episode(spec: EpisodeSpec, env: "gym.Env", agent: "Agent",
             frames.extend(_frames(env))
         if on_step is not None:
             on_step(steps)
+        fault_point("episode-step")   # a test hook (sandbox.faults); nothing without it
     final = info.get("goal_distance")
     return EpisodeResult(
         spec=spec,

@@ -30,7 +30,6 @@ import multiprocessing as mp
 import multiprocessing.util
 import os
 import platform
-import queue as _queue
 import re
 import shlex
 import signal
@@ -38,10 +37,9 @@ import sys
 import threading
 import time
 from dataclasses import dataclass, field, replace
-from functools import partial
 from importlib import metadata as _metadata
 from pathlib import Path
-from typing import Any, Callable, Iterator, Sequence
+from typing import Any, Iterator, Sequence
 
 import numpy as np
 from tqdm import tqdm
@@ -49,21 +47,22 @@ from tqdm import tqdm
 import sandbox
 from sandbox.atomic import atomic_path, write_text_atomic
 from sandbox.env import check_image_size
-from sandbox.episode import EpisodeSpec, run_episode
+from sandbox.episode import EpisodeSpec
+from sandbox.episode_runner import TASK_DEFAULT, EpisodeError, EpisodeRunner, ask_agent
+from sandbox.evaluate_ray import iter_results_ray, ray_resources
 from sandbox.output_lock import output_lock
-from sandbox.registry import (NO_PREFERENCE, UnknownNameError, agent_names,
-                              agent_observation_framing, agent_observation_size,
-                              agent_provenance, check_agent_options, get_task, make_agent,
-                              set_agent_threads)
-from sandbox.render import DEFAULT_FRAMING, check_framing_name
+from sandbox.ray_cluster import DEFAULT_RETRIES
+from sandbox.registry import (UnknownNameError, agent_names, agent_observation_size,
+                              agent_provenance, check_agent_options, get_task)
+from sandbox.render import check_framing_name
+from sandbox.step_reports import QueueReport, StepSink, Throttle, relay
 from sandbox.suites import get_suite
-from sandbox.video import CODEC, DEFAULT_FPS, PIX_FMT, write_video
+from sandbox.video import CODEC, PIX_FMT
 from sandbox.wilson import wilson_interval
 
 WORKER_ENV = {"LP_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
 """Set in spawned workers' environment (unless already set): one llvmpipe / OpenMP thread."""
 
-TASK_DEFAULT = "default"
 SEED_DERIVATION = (
     "numpy SeedSequence([base_seed, *sha256(task)[:8] as 2 little-endian uint32, episode])"
     ".generate_state(1, uint32)[0], unless the task has its own scheme (TaskSpec.episode_seed, "
@@ -74,10 +73,6 @@ VERSIONED_PACKAGES = ("mujoco", "mink", "numpy", "gymnasium", "av", "slotdit-san
 
 class EvalConfigError(ValueError):
     """The evaluation was asked for something impossible (bad counts, sizes or names)."""
-
-
-class AgentBuildError(RuntimeError):
-    """An agent could not be built for a task (e.g. its module is missing)."""
 
 
 @dataclass(frozen=True)
@@ -98,6 +93,11 @@ class EvalConfig:
     suite: str | None = None                           # a named grid (sandbox.suites)
     agent_threads: int = 1          # torch threads per episode's agent, in every worker count
     resume: bool = False            # keep the episodes already in out/results.json
+    ray: str | None = None          # run the episodes on Ray: "local", "auto" or HOST:PORT
+    ray_cpus_per_task: float = 1.0  # each Ray actor's CPUs
+    ray_gpus_per_task: float = 0.0  # each Ray actor's GPUs (agents sampling with device=cuda)
+    ray_actors: int | None = None   # at most this many actors (None: as the cluster allows)
+    ray_retries: int = DEFAULT_RETRIES  # reruns of an episode whose worker process died
     argv: tuple[str, ...] | None = field(default=None, compare=False)
 
 
@@ -166,9 +166,34 @@ def check_config(config: EvalConfig) -> None:
         missing = [s.name for s in specs if s.make_oracle is None]
         if missing:
             raise UnknownNameError(f"tasks without a scripted oracle: {', '.join(missing)}")
+    check_ray_settings(config)
     try:  # a wrong --agent-option: refused before any episode runs or any file is written
         for spec in specs:
             check_agent_options(config.agent, spec, dict(config.agent_options))
+    except ValueError as e:
+        raise EvalConfigError(str(e)) from e
+
+
+def check_ray_settings(config: EvalConfig) -> None:
+    """The Ray settings make sense together (nothing is asked of Ray here)."""
+    if config.ray is None:
+        given = [name for name, value, default in (
+            ("ray_cpus_per_task", config.ray_cpus_per_task, 1.0),
+            ("ray_gpus_per_task", config.ray_gpus_per_task, 0.0),
+            ("ray_actors", config.ray_actors, None),
+            ("ray_retries", config.ray_retries, DEFAULT_RETRIES)) if value != default]
+        if given:
+            raise EvalConfigError(f"{', '.join(given)} without ray: give --ray local|auto|"
+                                  f"HOST:PORT, or leave them out")
+        return
+    if config.workers != 1:
+        raise EvalConfigError(f"--workers {config.workers} with --ray: local worker processes "
+                              f"and Ray actors do not mix; the cluster's CPUs decide how many "
+                              f"actors run (at most --ray-actors N)")
+    if config.ray_actors is not None and config.ray_actors <= 0:
+        raise EvalConfigError(f"ray_actors must be positive, got {config.ray_actors}")
+    try:
+        ray_resources(config)
     except ValueError as e:
         raise EvalConfigError(str(e)) from e
 
@@ -193,151 +218,18 @@ def check_agent_loads(config: EvalConfig, tasks: Sequence[str]) -> dict[str, Any
     return {task: ask_agent(agent_provenance, config.agent, task) for task in tasks}
 
 
-def ask_agent(hook: Callable[[str, str], Any], agent: str, task: str) -> Any:
-    """``hook(agent, task)`` (one of the factory's hooks); any error it raises (e.g. missing or
-    damaged checkpoints) becomes ``AgentBuildError``, which the command line reports plainly."""
-    try:
-        return hook(agent, task)
-    except Exception as e:  # the agent's own error says what is wrong
-        raise AgentBuildError(f"could not build agent {agent!r} for task {task!r}: "
-                              f"{type(e).__name__}: {e}") from e
-
-
 def suite_reference(config: EvalConfig) -> dict[str, Any]:
     suite = get_suite(config.suite)
     return {"suite": suite.name, "source": suite.reference_source,
             "paper_pc_success": suite.reference.get(config.agent, {})}
 
 
-# -- running ----------------------------------------------------------------------------------
-def video_name(task: str, episode: int, success: bool) -> str:
-    safe = re.sub(r"[^A-Za-z0-9._-]", "_", task)
-    return f"{safe}_{episode}_{'success' if success else 'failure'}.mp4"
-
-
-StepReport = Callable[[EpisodeSpec, int], None]
-"""Called as an episode runs: (its spec, the steps it has taken so far)."""
-
-
-class Throttle:
-    """Passes on an episode's first step report, then at most one every ``every`` seconds
-    (so reporting costs a clock read per step)."""
-
-    def __init__(self, report: StepReport, every: float) -> None:
-        self.report, self.every = report, every
-        self._last = -float("inf")
-
-    def __call__(self, spec: EpisodeSpec, steps: int) -> None:
-        now = time.monotonic()
-        if steps == 1 or now - self._last >= self.every:
-            self._last = now
-            self.report(spec, steps)
-
-
-class EpisodeRunner:
-    """Runs specs in this process: one env per task (built on first use), a fresh agent per
-    episode, the video written here so frames never cross process boundaries. ``on_step``
-    hears of every step of the running episode (``Throttle`` it where that costs)."""
-
-    def __init__(self, config: EvalConfig, on_step: StepReport | None = None) -> None:
-        self.config = config
-        self.on_step = on_step
-        self._envs: dict[str, Any] = {}
-
-    def image_size(self, task: str):
-        """The configured size; the task's default unless the agent asks for its own."""
-        size = self.config.image_size
-        if size == TASK_DEFAULT:
-            wanted = ask_agent(agent_observation_size, self.config.agent, task)
-            if wanted is not NO_PREFERENCE:
-                size = wanted
-            elif get_task(task).image_size is not None:
-                size = get_task(task).image_size
-        return size
-
-    def framing(self, task: str) -> str:
-        """The configured framing, else the one the agent's slot model was trained on, else
-        the task's own."""
-        if self.config.framing is not None:
-            return self.config.framing
-        return (ask_agent(agent_observation_framing, self.config.agent, task)
-                or get_task(task).framing or DEFAULT_FRAMING)
-
-    def env(self, task: str):
-        if task not in self._envs:
-            size = self.image_size(task)
-            sizes = {} if size == TASK_DEFAULT else {"image_size": size, "render_size": size}
-            self._envs[task] = get_task(task).make_env(
-                render_mode="rgb_array" if self.config.video else None,
-                max_episode_steps=self.config.max_steps, framing=self.framing(task), **sizes,
-            )
-        return self._envs[task]
-
-    def __call__(self, spec: EpisodeSpec) -> dict[str, Any]:
-        env = self.env(spec.task)
-        try:
-            # the same thread count in one process and in N workers: the same arithmetic
-            set_agent_threads(spec.agent, self.config.agent_threads)
-            agent = make_agent(spec.agent, get_task(spec.task), env, spec.agent_seed,
-                               dict(self.config.agent_options))
-        except (ImportError, AttributeError, UnknownNameError, ValueError, OSError) as e:
-            raise AgentBuildError(
-                f"could not build agent {spec.agent!r} for task {spec.task!r}: "
-                f"{type(e).__name__}: {e}"
-            ) from e
-        on_step = None if self.on_step is None else partial(self.on_step, spec)
-        try:
-            result = run_episode(spec, env, agent, record_video=self.config.video,
-                                 on_step=on_step)
-        finally:
-            agent.close()
-        agent_s = dict(agent.timings())
-        settings = agent.settings()   # the options it ran with, defaults resolved
-        if self.config.video:
-            result.frames = agent.video_frames(result.frames)  # e.g. slot masks beside frames
-        entry = result.record()
-        entry["video"] = None
-        if self.config.video:
-            entry["video"] = self.write_video(spec, env, result)
-        size = env.unwrapped.image_size
-        return {"entry": entry, "wall_s": result.wall_s, "agent_s": agent_s,
-                "image_size": None if size is None else list(size),
-                "framing": env.unwrapped.framing,
-                "agent_settings": None if settings is None else dict(settings)}
-
-    def write_video(self, spec: EpisodeSpec, env, result) -> str:
-        """The episode's mp4 in the out folder (replacing one of the other outcome); its name."""
-        name = video_name(spec.task, spec.episode, result.success)
-        out = Path(self.config.out)
-        write_video(out / name, result.frames, fps=getattr(env.unwrapped, "video_fps",
-                                                            DEFAULT_FPS),
-                    caption=result.instruction if self.config.caption else None)
-        stale = out / video_name(spec.task, spec.episode, not result.success)
-        stale.unlink(missing_ok=True)  # from an earlier run into the same folder
-        return name
-
-    def close(self) -> None:
-        for env in self._envs.values():
-            env.close()
-        self._envs.clear()
-
-
 _RUNNER: EpisodeRunner | None = None
-
-
-class _QueueReport:
-    """A worker's step reports, sent to the parent through a queue as (task, episode, steps)."""
-
-    def __init__(self, queue) -> None:
-        self.queue = queue
-
-    def __call__(self, spec: EpisodeSpec, steps: int) -> None:
-        self.queue.put((spec.task, spec.episode, steps))
 
 
 def _init_worker(config: EvalConfig, queue=None, every: float = 0.0) -> None:
     global _RUNNER
-    on_step = None if queue is None else Throttle(_QueueReport(queue), every)
+    on_step = None if queue is None else Throttle(QueueReport(queue), every)
     _RUNNER = EpisodeRunner(config, on_step)
     multiprocessing.util.Finalize(_RUNNER, _RUNNER.close, exitpriority=10)
 
@@ -359,36 +251,18 @@ def worker_environ(values: dict[str, str] = WORKER_ENV) -> Iterator[None]:
             os.environ.pop(k, None)
 
 
-StepSink = Callable[[str, int, int], None]
-"""Hears (task, episode, steps so far) of running episodes, in the main process."""
-
-
 @contextlib.contextmanager
 def _relay(ctx, on_step: StepSink | None) -> Iterator[Any]:
-    """A queue the workers report steps into and a thread passing them to ``on_step`` (None,
-    and no thread, without ``on_step``); at the block's end the thread has passed them all."""
+    """A queue the workers report steps into, passed on to ``on_step`` while the block runs
+    (None, and nothing passed on, without ``on_step``)."""
     if on_step is None:
         yield None
         return
-    queue, stop = ctx.Queue(), threading.Event()
-
-    def drain() -> None:   # until told to stop and nothing is left (this side never writes)
-        while True:
-            try:
-                item = queue.get(timeout=0.1)
-            except _queue.Empty:
-                if stop.is_set():
-                    return
-                continue
-            on_step(*item)
-
-    thread = threading.Thread(target=drain, name="eval-steps", daemon=True)
-    thread.start()
+    queue = ctx.Queue()
     try:
-        yield queue
+        with relay(queue, on_step):
+            yield queue
     finally:
-        stop.set()
-        thread.join(timeout=10)
         queue.close()
 
 
@@ -399,6 +273,9 @@ def _iter_results(config: EvalConfig, specs: list[EpisodeSpec],
     (each worker's reports at most one every ``every`` seconds after an episode's first)."""
     workers = min(config.workers, len(specs))
     if workers == 0:                    # e.g. a resumed run that had finished
+        return
+    if config.ray is not None:
+        yield from iter_results_ray(config, specs, on_step, every)
         return
     if workers == 1:
         report = None if on_step is None else Throttle(
@@ -545,7 +422,7 @@ def evaluate(config: EvalConfig) -> dict[str, Any]:
         try:
             with terminate_raises():
                 run_with_progress(config, todo, done)
-        except (KeyboardInterrupt, SystemExit) as e:   # keep what finished, then stop
+        except (KeyboardInterrupt, SystemExit, EpisodeError) as e:  # keep what finished
             stopped = e
         eval_s = time.perf_counter() - start
         if previous and kept:              # the earlier run's time, too
@@ -555,7 +432,8 @@ def evaluate(config: EvalConfig) -> dict[str, Any]:
         results["metadata"]["resumed_episodes"] = len(kept)
         write_outputs(out, results)
     if stopped is not None:
-        print(f"\ninterrupted: {len(done)} of {len(specs)} episodes finished; their results are "
+        why = "stopped by an error" if isinstance(stopped, EpisodeError) else "interrupted"
+        print(f"\n{why}: {len(done)} of {len(specs)} episodes finished; their results are "
               f"in {out / 'results.json'} (partial); run the same command with --resume to "
               f"run the others", file=sys.stderr)
         raise stopped
@@ -751,6 +629,8 @@ def run_metadata(config: EvalConfig, date: str, eval_s: float, done: list[dict[s
         "video": ({"fps": "task's frame rate (LanguageTable 10, CLIPort 20)", "codec": CODEC,
                    "pix_fmt": PIX_FMT, "caption": config.caption} if config.video else None),
         "workers": min(config.workers, len(config.tasks) * config.episodes),
+        "ray": None if config.ray is None else {**ray_resources(config).record(),
+                                                 "max_actors": config.ray_actors},
         "agent_threads": config.agent_threads,
         "run_settings": run_settings(config),
         "gl_backend": sandbox.GL_BACKEND,

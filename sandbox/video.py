@@ -1,4 +1,5 @@
-"""Write RGB frames to an H.264 mp4 (PyAV, yuv420p), atomically.
+"""Write RGB frames to an H.264 mp4 (PyAV, yuv420p), atomically, the same bytes for the same
+frames in any process (one encoder thread, ``ENCODER_THREADS``).
 
 The file is encoded under a temporary name in the target folder and renamed when complete, so
 a reader never sees a half-written video. yuv420p needs even sizes: odd frames are padded by
@@ -22,6 +23,11 @@ from sandbox.atomic import atomic_path
 DEFAULT_FPS = 10
 CODEC = "libx264"
 PIX_FMT = "yuv420p"
+ENCODER_THREADS = {"threads": "1"}
+"""Encoder options that make a video's bytes a function of its frames alone: libx264 with
+several threads encodes the same frames into different bytes depending on what the process did
+before (measured: after rendering an episode), so one worker and N, a local run and a Ray
+actor, would write different files. One thread per encoder; the workers run in parallel."""
 
 
 def even_frame(frame: np.ndarray) -> np.ndarray:
@@ -79,7 +85,7 @@ def write_video(path: str | os.PathLike, frames: Iterable[np.ndarray], fps: int 
                     stream = container.add_stream(CODEC, rate=Fraction(int(fps), 1))
                     stream.height, stream.width = frame.shape[:2]
                     stream.pix_fmt = PIX_FMT
-                    stream.options = {"crf": str(crf)}
+                    stream.options = {"crf": str(crf), **ENCODER_THREADS}
                 out = av.VideoFrame.from_ndarray(frame, format="rgb24")
                 out.pts = i
                 out.time_base = Fraction(1, int(fps))

@@ -22,7 +22,8 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from sandbox.atomic import kill_point, remove_temporaries
+from sandbox.atomic import remove_temporaries
+from sandbox.faults import fault_point
 from sandbox.dataset import meta
 from sandbox.dataset.atomic_files import place_file, write_parquet_atomic
 from sandbox.dataset.format import (DATA_PATH, EXTRAS_PATH, SCALAR_COLUMNS, VIDEO_PATH,
@@ -83,18 +84,18 @@ def finalize(root: str | os.PathLike, shards: list[int], *, fps: float, robot_ty
     info_path = root / "meta" / "info.json"
     info_path.unlink(missing_ok=True)  # a folder with info.json is a finished dataset
     remove_temporaries(root / "meta")  # a killed finalize's (those below go with the stale)
-    kill_point("finalize-begin")
+    fault_point("finalize-begin")
     rows = _Rows()
     for part in plan:
         _add_part(root, part, tasks, camera_key, rows)
     rows.written.update(meta.write_episode_tables(root, rows.episodes, rows.extras, camera_key))
-    kill_point("finalize-episodes")
+    fault_point("finalize-episodes")
     meta.write_tasks(root / "meta" / "tasks.parquet", list(tasks))
-    kill_point("finalize-tasks")
+    fault_point("finalize-tasks")
     meta.write_stats(root, rows.stats)
-    kill_point("finalize-stats")
+    fault_point("finalize-stats")
     _remove_stale(root, rows.written)
-    kill_point("finalize-stale")
+    fault_point("finalize-stale")
 
     features = meta.features(first, meta.probe_video(plan[0].folder / "video.mp4"), fps,
                              names or {})
@@ -103,7 +104,7 @@ def finalize(root: str | os.PathLike, shards: list[int], *, fps: float, robot_ty
     meta.write_info(info_path, meta.info_json(
         robot_type=robot_type, total_episodes=rows.n_episodes, total_frames=rows.n_frames,
         total_tasks=len(tasks), fps=fps, features=features, sandbox=sandbox))
-    kill_point("finalize-info")
+    fault_point("finalize-info")
     if remove_staging:
         for part in plan:
             shutil.rmtree(part.folder)
@@ -172,15 +173,15 @@ def _add_part(root: Path, part: _Part, tasks: dict[str, int], camera_key: str,
     write_parquet_atomic(data_path, _global_data_rows(
         data_pf, lengths, task_ids, rows.n_episodes, rows.n_frames, ep_stats, offsets, s),
         data_pf.schema_arrow)
-    kill_point("finalize-data")
+    fault_point("finalize-data")
     extras_path = root / EXTRAS_PATH.format(chunk_index=chunk, file_index=file)
     write_parquet_atomic(extras_path, _global_extras_rows(extras_pf, rows.n_episodes, offsets),
                          extras_pf.schema_arrow)
-    kill_point("finalize-extras")
+    fault_point("finalize-extras")
     video_path = root / VIDEO_PATH.format(video_key=camera_key, chunk_index=chunk,
                                           file_index=file)
     place_file(part.folder / "video.mp4", video_path)
-    kill_point("finalize-video")
+    fault_point("finalize-video")
     rows.written.update((data_path, extras_path, video_path))
 
     cols = {name: eps.column(name).to_pylist() for name in eps.column_names}

@@ -19,8 +19,10 @@ over the workers); a dataset that is resumed or extended keeps the size it was s
 Progress is reported per attempt: workers send each attempt's outcome through a queue.
 
 Workers are processes started with "spawn" (each builds its own env and renderer, one
-llvmpipe thread) or, with ``ray``, Ray tasks on a cluster (``auto``, an address, or ``local``;
-their progress arrives per shard).
+llvmpipe thread) or, with ``ray``, Ray tasks on a cluster (``sandbox.ray_cluster``: ``local``,
+``auto`` or an address), writing into a folder every node sees; their progress also arrives per
+attempt, and a shard whose worker died runs again. An attempt that raises stops the run with
+``ShardError`` naming the shard, the attempt and its seed; the committed shards stay.
 """
 
 from __future__ import annotations
@@ -47,14 +49,17 @@ import numpy as np
 import pyarrow.parquet as pq
 from tqdm import tqdm
 
-from sandbox.atomic import kill_point, remove_temporaries, write_text_atomic
+from sandbox.atomic import remove_temporaries, write_text_atomic
 from sandbox.dataset.finalize import finalize
 from sandbox.dataset.format import EXTRAS_EPISODES_PATH, SHARD_ATTEMPTS
 from sandbox.dataset.rollout import rollout
 from sandbox.dataset.shard_writer import ShardWriter
 from sandbox.dataset.staging import clean_staging, shard_name, staging_dir
+from sandbox.faults import fault_point
 from sandbox.evaluate import episode_seed, terminate_raises, worker_environ
 from sandbox.output_lock import output_lock
+from sandbox.ray_cluster import (DEFAULT_RETRIES, RayResources, capacity, connected,
+                                 progress_queue)
 from sandbox.registry import (NO_PREFERENCE, UnknownNameError, agent_names,
                               agent_observation_framing, agent_observation_size, get_task,
                               make_agent, tasks)
@@ -91,7 +96,10 @@ class GenerateConfig:
     prefix_agent: str | None = None  # acts 1..prefix_steps unrecorded steps before ``agent``
     prefix_steps: int = 0
     prefix_options: tuple[tuple[str, str], ...] = ()  # e.g. (("sampling_steps", "10"),)
-    ray: str | None = None
+    ray: str | None = None              # shards as Ray tasks: "local", "auto" or HOST:PORT
+    ray_cpus_per_task: float = 1.0
+    ray_gpus_per_task: float = 0.0
+    ray_retries: int = DEFAULT_RETRIES  # reruns of a shard whose worker process died
     progress: bool = True
 
     def __post_init__(self) -> None:
@@ -108,6 +116,20 @@ class GenerateConfig:
                              f"{self.prefix_steps}")
         if self.prefix_options and self.prefix_agent is None:
             raise ValueError(f"prefix options {dict(self.prefix_options)} need a prefix agent")
+        if self.ray is not None:
+            self.ray_resources()          # raises on bad resources
+            if self.workers != 1:
+                raise ValueError(f"--workers {self.workers} with --ray: local worker processes "
+                                 f"and Ray tasks do not mix; the cluster's CPUs decide")
+
+    def ray_resources(self) -> RayResources:
+        return RayResources(address=self.ray, cpus_per_task=self.ray_cpus_per_task,
+                            gpus_per_task=self.ray_gpus_per_task, retries=self.ray_retries)
+
+
+class ShardError(RuntimeError):
+    """A shard's attempt raised: the message names the task, the shard, the attempt and its
+    seed; the shards committed before it stay, and the same command resumes."""
 
 
 @dataclass(frozen=True)
@@ -230,6 +252,7 @@ def run_shard(cfg: GenerateConfig, task: str, shard: int,
     writer = ShardWriter(root, shard, fps=env.unwrapped.video_fps,
                          camera_key=f"observation.images.{env.unwrapped.camera}")
     kept, failed = [], []
+    attempt = seed = None
     try:
         for attempt in range(shard * cfg.shard_attempts, (shard + 1) * cfg.shard_attempts):
             seed = attempt_seed(cfg, task, attempt)
@@ -243,7 +266,7 @@ def run_shard(cfg: GenerateConfig, task: str, shard: int,
             if ok:
                 record.meta["attempt"] = attempt
                 writer.add(record)
-                kill_point("shard-episode")
+                fault_point("shard-episode")
                 kept.append(seed)
             else:
                 failed.append(seed)
@@ -252,6 +275,10 @@ def run_shard(cfg: GenerateConfig, task: str, shard: int,
         summary = {"shard": shard, "task": task, "attempts": cfg.shard_attempts,
                    "kept": len(kept), "kept_seeds": kept, "failed_seeds": failed}
         writer.close(extra_files={SHARD_ATTEMPTS: json.dumps(summary)})
+    except Exception as e:  # any failure: the shard is not written, and says which it was
+        writer.abort()
+        raise ShardError(f"attempt {attempt} (seed {seed}) of shard {shard} of task {task!r} "
+                         f"failed: {type(e).__name__}: {e}") from e
     except BaseException:
         writer.abort()
         raise
@@ -345,19 +372,50 @@ def _run_local(cfg: GenerateConfig, task: str, shards: list[int],
 
 def _run_ray(cfg: GenerateConfig, task: str, shards: list[int],
              report: Report) -> Iterator[dict[str, Any]]:
+    """The shards as Ray tasks (each as ``run_shard`` in a worker process, writing into
+    ``cfg.out``, which every node must see); their summaries as they finish, each attempt's
+    outcome reported as it happens. A task whose worker died runs again, up to
+    ``cfg.ray_retries`` times (its shard is rewritten from the start)."""
+    resources = cfg.ray_resources()
+    cfg = dataclasses.replace(cfg, out=Path(cfg.out).resolve())  # workers have other cwds
+    with connected(resources) as ray:
+        capacity(ray, resources)   # at least one task fits, else say why not
+        events = progress_queue(ray)
+        remote = ray.remote(_ray_shard).options(**resources.options(),
+                                                max_retries=resources.retries)
+        pending = {remote.remote(cfg, task, s, events): s for s in shards}
+        try:
+            while pending:
+                _drain(events, report)
+                ready, _ = ray.wait(list(pending), num_returns=1, timeout=0.05)
+                if not ready:
+                    continue
+                shard = pending.pop(ready[0])
+                summary = _ray_summary(ray, ready[0], task, shard, resources)
+                _drain(events, report)
+                yield summary
+        finally:
+            for ref in pending:
+                ray.cancel(ref, force=True)
+            events.shutdown()
+
+
+def _ray_shard(cfg: GenerateConfig, task: str, shard: int, events) -> dict[str, Any]:
+    """``run_shard`` in a Ray worker, its attempts' outcomes put into ``events``."""
+    return run_shard(cfg, task, shard, report=lambda *outcome: events.put(outcome))
+
+
+def _ray_summary(ray, ref, task: str, shard: int, resources: RayResources) -> dict[str, Any]:
+    """The shard's summary, or its error raised here, naming the shard."""
     try:
-        import ray  # an optional dependency (the "ray" extra)
-    except ImportError as err:
-        raise RuntimeError("--ray needs Ray: pip install 'slotdit-sandbox[ray]'") from err
-    if not ray.is_initialized():
-        address = None if cfg.ray == "local" else cfg.ray
-        ray.init(address=address, runtime_env={"env_vars": {"LP_NUM_THREADS": "1"}},
-                 include_dashboard=False, log_to_driver=False)
-    remote = ray.remote(num_cpus=1)(run_shard)
-    pending = [remote.remote(cfg, task, s) for s in shards]
-    while pending:
-        ready, pending = ray.wait(pending, num_returns=1)
-        yield ray.get(ready[0])
+        return ray.get(ref)
+    except ray.exceptions.RayTaskError as e:
+        cause = e.cause   # the shard's own error, raised in the worker
+        raise ShardError(f"{cause} (on Ray; the worker's traceback is above)") from e
+    except ray.exceptions.RayError as e:
+        raise ShardError(f"shard {shard} of task {task!r}: the Ray worker running it died "
+                         f"{resources.retries + 1} times (the last: {type(e).__name__}); see "
+                         f"the cluster's logs (e.g. out of memory)") from e
 
 
 # -- the driver -------------------------------------------------------------------------------
@@ -457,7 +515,8 @@ def _settle(cfg: GenerateConfig, task: str, root: Path) -> GenerateConfig:
         cfg = dataclasses.replace(cfg, shard_attempts=attempts or shard_attempts_for(
             cfg.episodes))
     settings = {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(cfg).items()
-                if k not in ("workers", "ray", "progress", "out", "episodes")}
+                if k not in ("workers", "ray", "ray_cpus_per_task", "ray_gpus_per_task",
+                             "ray_retries", "progress", "out", "episodes")}
     settings["task"] = task
     settings = json.loads(json.dumps(settings))  # tuples -> lists, as read back from disk
     if previous is not None:

@@ -14,11 +14,13 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from sandbox.atomic import kill_point, write_text_atomic
+from sandbox.atomic import write_text_atomic
 from sandbox.dataset.encoding import dumps, encode_mask, fixed_list, var_list
 from sandbox.dataset.format import DEFAULT_CAMERA_KEY, PIX_FMT, fps_fraction, fps_value
 from sandbox.dataset.record import EpisodeRecord
 from sandbox.dataset.staging import shard_name, staging_dir
+from sandbox.faults import fault_point
+from sandbox.video import ENCODER_THREADS
 from sandbox.dataset.stats import image_stats, stats_to_json
 
 # episodes.parquet's columns, in order, with their types.
@@ -171,7 +173,7 @@ class ShardWriter:
         stream.codec_context.gop_size = self.gop
         stream.codec_context.max_b_frames = 0
         stream.codec_context.time_base = 1 / rate
-        options = {"g": str(self.gop), "bf": "0"}
+        options = {"g": str(self.gop), "bf": "0", **ENCODER_THREADS}  # bytes from frames alone
         if self.codec in ("libx264", "libx265", "libsvtav1", "libaom-av1", "libvpx-vp9"):
             options["crf"] = str(self.crf)
         if self.codec in ("libx264", "libx265"):
@@ -238,25 +240,25 @@ class ShardWriter:
             if self._container is not None:
                 self._mux(self._stream.encode(None))
                 self._container.close()
-            kill_point("shard-video")
+            fault_point("shard-video")
             for writer in (self._data_writer, self._extras_writer):
                 if writer is not None:
                     writer.close()
-            kill_point("shard-frames")
+            fault_point("shard-frames")
             if self._n_packets != self._n_frames:
                 raise RuntimeError(f"encoder wrote {self._n_packets} packets for "
                                    f"{self._n_frames} frames")
             pq.write_table(self._episodes_table(), str(self.tmp_dir / "episodes.parquet"),
                            compression="snappy")
-            kill_point("shard-episodes")
+            fault_point("shard-episodes")
             summary = self._shard_summary()
             write_text_atomic(self.tmp_dir / "shard.json", json.dumps(summary, indent=2) + "\n")
-            kill_point("shard-summary")
+            fault_point("shard-summary")
             for name, text in (extra_files or {}).items():
                 write_text_atomic(self.tmp_dir / name, text)
-            kill_point("shard-recorded")  # the caller's records written too
+            fault_point("shard-recorded")  # the caller's records written too
             self._commit()
-            kill_point("shard-renamed")
+            fault_point("shard-renamed")
         except BaseException:
             self.abort()
             raise

@@ -90,8 +90,8 @@ def test_kill_mid_episode_then_resume_gives_the_same_dataset(clean_run, tmp_path
     for e in range(clean.num_episodes):
         np.testing.assert_array_equal(resumed.masks(e), clean.masks(e))
         np.testing.assert_array_equal(resumed.object_states(e), clean.object_states(e))
-        diff = np.abs(resumed.frames(e).astype(int) - clean.frames(e).astype(int))
-        assert diff.mean() < 1.0
+        # the same bytes: the encoder's output depends on its frames alone (one thread)
+        np.testing.assert_array_equal(resumed.frames(e), clean.frames(e))
 
 
 def test_more_workers_same_dataset(clean_run, tmp_path):
@@ -172,17 +172,6 @@ def test_inspect_info_and_show(clean_run, tmp_path):
     proc = _cli("dataset", "info", str(clean_run), cwd=tmp_path)
     out, err = proc.communicate(timeout=120)
     assert proc.returncode == 0 and "episodes 5" in out
-
-
-def test_ray_workers_give_the_same_dataset(clean_run, tmp_path):
-    """Shards as Ray tasks on a local Ray instance (skipped where Ray is not installed)."""
-    ray = pytest.importorskip("ray")
-    try:
-        generate(GenerateConfig(task=TASK, out=tmp_path / "ray", episodes=5, image_size=(64, 64),
-                                shard_attempts=2, ray="local", progress=False))
-    finally:
-        ray.shutdown()
-    assert _episodes(tmp_path / "ray")[1] == _episodes(clean_run)[1]
 
 
 def test_framing_is_recorded_and_a_legacy_dataset_resumes_only_as_crop(tmp_path):

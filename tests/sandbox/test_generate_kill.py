@@ -17,7 +17,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[2]
 TASK = "lt-block4-b2b"
 
-# Stage boundaries (see sandbox.atomic.kill_point): writing a shard, then finalize, and the
+# Stage boundaries (see sandbox.faults.fault_point): writing a shard, then finalize, and the
 # temporary files of atomic writes (the 1st: generate.json, the 3rd: a shard's second file;
 # in a run that only finalizes, the 2nd: the first extras file, the 11th: meta/info.json).
 SHARD_STAGES = ["shard-episode", "shard-video", "shard-frames", "shard-episodes",
