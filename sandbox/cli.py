@@ -13,7 +13,8 @@ import traceback
 from pathlib import Path
 from typing import Sequence
 
-from sandbox.episode_runner import TASK_DEFAULT, AgentBuildError, EpisodeError
+from sandbox.episode_runner import AgentBuildError, EpisodeError
+from sandbox.eval_config import TASK_DEFAULT
 from sandbox.evaluate import EvalConfig, EvalConfigError, check_config, evaluate, parse_tasks
 from sandbox.ray_cluster import DEFAULT_RETRIES, RayUnavailableError
 from sandbox.output_lock import OutputBusyError

@@ -12,9 +12,10 @@ import re
 from collections.abc import Callable
 from functools import partial
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from sandbox.episode import EpisodeSpec, run_episode
+from sandbox.eval_config import TASK_DEFAULT, EvalConfig
 from sandbox.registry import (
     NO_PREFERENCE,
     UnknownNameError,
@@ -28,11 +29,6 @@ from sandbox.render import DEFAULT_FRAMING
 from sandbox.step_reports import StepReport
 from sandbox.video import DEFAULT_FPS, write_video
 
-if TYPE_CHECKING:
-    from sandbox.evaluate import EvalConfig
-
-TASK_DEFAULT = "default"
-"""``EvalConfig.image_size`` for the task's own observation size (or the agent's choice)."""
 
 
 class AgentBuildError(RuntimeError):

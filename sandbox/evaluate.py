@@ -1,11 +1,13 @@
-"""Batch evaluation: tasks x episodes, in one process or a pool of spawned workers.
+"""Batch evaluation: tasks x episodes, in one process, a pool of spawned workers, or Ray actors
+on a cluster (``sandbox.evaluate_ray``).
 
 Every episode is an ``EpisodeSpec`` whose seed is derived from (base seed, task, episode index)
 alone, and each episode builds its agent afresh from that seed, so results do not depend on how
 many workers ran or which episodes a worker ran before: one process and N give the same
 ``per_episode`` entries. Workers are started with ``spawn`` and each builds its own envs and
 renderers; ``LP_NUM_THREADS=1`` is in their environment from the start, so Mesa's llvmpipe
-does not oversubscribe the cores.
+does not oversubscribe the cores. Each process runs episodes with a
+``sandbox.episode_runner.EpisodeRunner``; the request is an ``sandbox.eval_config.EvalConfig``.
 
 Outputs in the ``out`` folder, each written under a temporary name and renamed:
 ``results.json`` (``metadata``, ``per_episode``, ``per_task``, ``aggregated``),
@@ -36,7 +38,7 @@ import signal
 import sys
 import threading
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
 from importlib import metadata as _metadata
 from pathlib import Path
 from typing import Any, Iterator, Sequence
@@ -46,15 +48,13 @@ from tqdm import tqdm
 
 import sandbox
 from sandbox.atomic import atomic_path, write_text_atomic
-from sandbox.env import check_image_size
 from sandbox.episode import EpisodeSpec
-from sandbox.episode_runner import TASK_DEFAULT, EpisodeError, EpisodeRunner, ask_agent
-from sandbox.evaluate_ray import iter_results_ray, ray_resources
+from sandbox.episode_runner import EpisodeError, EpisodeRunner, ask_agent
+from sandbox.eval_config import TASK_DEFAULT, EvalConfig, EvalConfigError, check_config
+from sandbox.evaluate_ray import iter_results_ray
 from sandbox.output_lock import output_lock
-from sandbox.ray_cluster import DEFAULT_RETRIES
-from sandbox.registry import (UnknownNameError, agent_names, agent_observation_size,
-                              agent_provenance, check_agent_options, get_task)
-from sandbox.render import check_framing_name
+from sandbox.registry import (agent_observation_size,
+                              agent_provenance, get_task)
 from sandbox.step_reports import QueueReport, StepSink, Throttle, relay
 from sandbox.suites import get_suite
 from sandbox.video import CODEC, PIX_FMT
@@ -69,36 +69,6 @@ SEED_DERIVATION = (
     "e.g. CLIPort's train 2i / val 2i+1 / test 10001+2i with i = base_seed + episode)"
 )
 VERSIONED_PACKAGES = ("mujoco", "mink", "numpy", "gymnasium", "av", "slotdit-sandbox")
-
-
-class EvalConfigError(ValueError):
-    """The evaluation was asked for something impossible (bad counts, sizes or names)."""
-
-
-@dataclass(frozen=True)
-class EvalConfig:
-    tasks: tuple[str, ...]
-    out: Path
-    agent: str = "oracle"
-    episodes: int = 10
-    seed: int = 0
-    workers: int = 1
-    max_steps: int = 200
-    image_size: tuple[int, int] | str | None = "default"  # TASK_DEFAULT: the task's own size
-    framing: str | None = None                       # None: the agent's, else the default
-    video: bool = True
-    caption: bool = False
-    progress: bool = True
-    agent_options: tuple[tuple[str, str], ...] = ()   # (key, value) pairs for the factory
-    suite: str | None = None                           # a named grid (sandbox.suites)
-    agent_threads: int = 1          # torch threads per episode's agent, in every worker count
-    resume: bool = False            # keep the episodes already in out/results.json
-    ray: str | None = None          # run the episodes on Ray: "local", "auto" or HOST:PORT
-    ray_cpus_per_task: float = 1.0  # each Ray actor's CPUs
-    ray_gpus_per_task: float = 0.0  # each Ray actor's GPUs (agents sampling with device=cuda)
-    ray_actors: int | None = None   # at most this many actors (None: as the cluster allows)
-    ray_retries: int = DEFAULT_RETRIES  # reruns of an episode whose worker process died
-    argv: tuple[str, ...] | None = field(default=None, compare=False)
 
 
 # -- planning -------------------------------------------------------------------------------
@@ -135,67 +105,6 @@ def parse_tasks(text: str | Sequence[str]) -> tuple[str, ...]:
     items = text.split(",") if isinstance(text, str) else list(text)
     names = [t.strip() for t in items if t.strip()]
     return tuple(dict.fromkeys(names))
-
-
-def check_config(config: EvalConfig) -> None:
-    """Raise ``EvalConfigError`` or ``UnknownNameError`` (listing valid names) on bad input."""
-    if not config.tasks:
-        raise EvalConfigError("no task given")
-    for name, value in (("episodes", config.episodes), ("workers", config.workers),
-                        ("max_steps", config.max_steps), ("agent_threads", config.agent_threads)):
-        if value <= 0:
-            raise EvalConfigError(f"{name} must be positive, got {value}")
-    if config.seed < 0:
-        raise EvalConfigError(f"seed must be non-negative, got {config.seed}")
-    if config.image_size not in (None, TASK_DEFAULT):
-        try:
-            check_image_size(config.image_size, "image size")
-        except ValueError as e:
-            raise EvalConfigError(str(e)) from e
-    if config.framing is not None:
-        try:
-            check_framing_name(config.framing)
-        except ValueError as e:
-            raise EvalConfigError(str(e)) from e
-    specs = [get_task(name) for name in config.tasks]
-    if config.agent not in agent_names():
-        raise UnknownNameError(
-            f"unknown agent {config.agent!r}; valid agents: {', '.join(agent_names())}"
-        )
-    if config.agent == "oracle":
-        missing = [s.name for s in specs if s.make_oracle is None]
-        if missing:
-            raise UnknownNameError(f"tasks without a scripted oracle: {', '.join(missing)}")
-    check_ray_settings(config)
-    try:  # a wrong --agent-option: refused before any episode runs or any file is written
-        for spec in specs:
-            check_agent_options(config.agent, spec, dict(config.agent_options))
-    except ValueError as e:
-        raise EvalConfigError(str(e)) from e
-
-
-def check_ray_settings(config: EvalConfig) -> None:
-    """The Ray settings make sense together (nothing is asked of Ray here)."""
-    if config.ray is None:
-        given = [name for name, value, default in (
-            ("ray_cpus_per_task", config.ray_cpus_per_task, 1.0),
-            ("ray_gpus_per_task", config.ray_gpus_per_task, 0.0),
-            ("ray_actors", config.ray_actors, None),
-            ("ray_retries", config.ray_retries, DEFAULT_RETRIES)) if value != default]
-        if given:
-            raise EvalConfigError(f"{', '.join(given)} without ray: give --ray local|auto|"
-                                  f"HOST:PORT, or leave them out")
-        return
-    if config.workers != 1:
-        raise EvalConfigError(f"--workers {config.workers} with --ray: local worker processes "
-                              f"and Ray actors do not mix; the cluster's CPUs decide how many "
-                              f"actors run (at most --ray-actors N)")
-    if config.ray_actors is not None and config.ray_actors <= 0:
-        raise EvalConfigError(f"ray_actors must be positive, got {config.ray_actors}")
-    try:
-        ray_resources(config)
-    except ValueError as e:
-        raise EvalConfigError(str(e)) from e
 
 
 def unbuildable_tasks(config: EvalConfig) -> dict[str, str]:
@@ -629,7 +538,7 @@ def run_metadata(config: EvalConfig, date: str, eval_s: float, done: list[dict[s
         "video": ({"fps": "task's frame rate (LanguageTable 10, CLIPort 20)", "codec": CODEC,
                    "pix_fmt": PIX_FMT, "caption": config.caption} if config.video else None),
         "workers": min(config.workers, len(config.tasks) * config.episodes),
-        "ray": None if config.ray is None else {**ray_resources(config).record(),
+        "ray": None if config.ray is None else {**config.ray_resources().record(),
                                                  "max_actors": config.ray_actors},
         "agent_threads": config.agent_threads,
         "run_settings": run_settings(config),

@@ -23,16 +23,14 @@ import shutil
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from sandbox.atomic import atomic_path
 from sandbox.episode import EpisodeSpec
+from sandbox.eval_config import EvalConfig
 from sandbox.episode_runner import AgentBuildError, EpisodeError, EpisodeRunner, video_name
 from sandbox.ray_cluster import RayResources, capacity, connected, progress_queue
 from sandbox.step_reports import QueueReport, StepSink, Throttle, relay
-
-if TYPE_CHECKING:
-    from sandbox.evaluate import EvalConfig
 
 
 class EpisodeActor:
@@ -65,11 +63,6 @@ class EpisodeActor:
         shutil.rmtree(self._videos, ignore_errors=True)
 
 
-def ray_resources(config: EvalConfig) -> RayResources:
-    return RayResources(address=config.ray, cpus_per_task=config.ray_cpus_per_task,
-                        gpus_per_task=config.ray_gpus_per_task, retries=config.ray_retries)
-
-
 def iter_results_ray(config: EvalConfig, specs: list[EpisodeSpec],
                      on_step: StepSink | None = None,
                      every: float = 0.0) -> Iterator[dict[str, Any]]:
@@ -77,7 +70,7 @@ def iter_results_ray(config: EvalConfig, specs: list[EpisodeSpec],
     is already written into ``config.out``. ``on_step`` hears the running episodes' steps."""
     if not specs:
         return
-    resources = ray_resources(config)
+    resources = config.ray_resources()
     with connected(resources) as ray:
         count = min(len(specs), capacity(ray, resources), config.ray_actors or len(specs))
         queue = None if on_step is None else progress_queue(ray)

@@ -294,3 +294,15 @@ def test_without_ray_the_error_says_how_to_install_it(monkeypatch, tmp_path):
     with pytest.raises(RayUnavailableError, match=r"pip install 'slotdit-sandbox\[ray\]'"):
         evaluate(EvalConfig(tasks=("lt-block4-b2b",), out=tmp_path / "x", episodes=1,
                             ray="local", progress=False, video=False))
+
+
+def test_a_suite_runs_on_ray_as_one_job_with_the_local_results(tmp_path):
+    from sandbox.suites import get_suite  # the suites' entry points
+
+    suite = get_suite("paper-control")
+    common = dict(tasks=suite.tasks, suite=suite.name, episodes=1, progress=False, video=False)
+    local = evaluate(EvalConfig(out=tmp_path / "local", **common))
+    on_ray = evaluate(EvalConfig(out=tmp_path / "ray", ray="local", **common))
+    assert [e["task"] for e in on_ray["per_episode"]] == list(suite.tasks)
+    assert on_ray["per_episode"] == local["per_episode"]
+    assert on_ray["reference"] == local["reference"]        # the paper's figures beside ours
