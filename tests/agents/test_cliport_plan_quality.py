@@ -78,7 +78,7 @@ def test_each_failure_class_on_a_real_scene(val_latents):
     goal = next(i for i, (k, c) in enumerate(zip(kinds, colours)) if (k, c) == ("bowl", bowl))
     other_block = next((i for i, (k, c) in enumerate(zip(kinds, colours))
                         if k == "block" and c != block), None)
-    judge = lambda final: plan_outcome(kinds, colours, start, final, text)  # noqa: E731
+    judge = lambda final: plan_outcome(kinds, colours, start, final, text)
     assert judge(start) == "nothing_moved"
     assert judge(_moved(start, target, xy[goal] + 0.01)) == "success"
     assert judge(_moved(start, target, xy[goal] + 0.07)) == "positions_off"
