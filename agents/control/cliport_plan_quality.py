@@ -270,9 +270,9 @@ def score_cliport_plans(predictor, idm, lat: Latents, horizon: int = 50, samples
     for variant in variants:
         texts = captions(variant, own, scenes)
         keep = [i for i, t in enumerate(texts) if t is not None]
-        sub = [texts[i] for i in keep] * samples
         if not keep:
             continue
+        sub = [texts[i] for i in keep] * samples
         s = start[keep].repeat(samples, 1, 1)
         final, acts = sample_finals(predictor, idm, s, generated, sub, guidance_scale, gen)
         sc = [scenes[i] for i in keep] * samples
