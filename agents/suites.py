@@ -3,11 +3,15 @@
 ``paper-control`` is the robot-control grid of SlotDiT (Plepi & Behnke): LanguageTable Block-4
 and Block-8 x block-to-block (b2b), block-to-block-relative (b2bR) and
 block-to-relative-location (b2R), and CLIPort put-block-in-bowl (the paper trains and reports
-on seen colours; the unseen-colour cell has no paper figure).
+on seen colours; the unseen-colour cell has no paper figure). ``ood`` and ``ood-cliport`` run
+an agent on its training task under every perturbation factor (``sandbox.perturb``) at levels
+1 to 3 and write the robustness table and plot (``sandbox.robustness``).
 """
 
 from __future__ import annotations
 
+from sandbox.perturb import FACTORS
+from sandbox.robustness import ood_tasks
 from sandbox.suites import Suite
 
 _LT = ("lt-block4-b2b", "lt-block4-b2bR", "lt-block4-b2R",
@@ -29,6 +33,26 @@ PAPER_CONTROL = Suite(
 )
 
 
+OOD = Suite(
+    name="ood",
+    tasks=ood_tasks("lt-block4-b2b"),
+    episodes=50,
+    description="robustness on the LanguageTable agents' training task (Block-4 b2b): every "
+                "perturbation factor at levels 1-3 beside the unperturbed task "
+                "(`--factors` picks some)",
+)
+
+OOD_CLIPORT = Suite(
+    name="ood-cliport",
+    # action_latency needs an idle action; CLIPort's actions are whole pick-and-places
+    tasks=ood_tasks("cliport-seen", [f for f in FACTORS if f != "action_latency"]),
+    episodes=50,
+    description="robustness on the CLIPort agents' training colours (cliport-seen): every "
+                "factor that applies, at levels 1-3, beside the unperturbed task",
+)
+
+
 def suites() -> list[Suite]:
-    """The paper's grids (the ``sandbox.suites`` entry point ``paper``)."""
-    return [PAPER_CONTROL]
+    """The paper's grids and the robustness grids (the ``sandbox.suites`` entry point
+    ``paper``)."""
+    return [PAPER_CONTROL, OOD, OOD_CLIPORT]

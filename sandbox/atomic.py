@@ -6,7 +6,7 @@ import contextlib
 import os
 import re
 from pathlib import Path
-from typing import Iterator
+from typing import Any, Iterator
 
 from sandbox.faults import fault_point
 
@@ -49,3 +49,24 @@ def write_text_atomic(path: str | os.PathLike, text: str, encoding: str = "utf-8
     with atomic_path(path) as tmp:
         tmp.write_text(text, encoding=encoding, newline="\n")
     return Path(path)
+
+
+
+@contextlib.contextmanager
+def figure_png(path: str | os.PathLike, **subplots: Any) -> Iterator[tuple[Any, Any]]:
+    """``(fig, axes)`` of ``plt.subplots(**subplots)`` for the block to draw on; after it the
+    figure is laid out tight and written to ``path`` as PNG atomically; closed in any case."""
+    import matplotlib  # heavy: loaded only where a figure is written
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt  # after choosing the headless backend
+
+    fig, axes = plt.subplots(**subplots)
+    try:
+        yield fig, axes
+        fig.tight_layout()
+        Path(path).parent.mkdir(parents=True, exist_ok=True)
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, format="png")
+    finally:
+        plt.close(fig)

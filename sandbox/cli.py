@@ -18,7 +18,8 @@ from sandbox.eval_config import TASK_DEFAULT
 from sandbox.evaluate import EvalConfig, EvalConfigError, check_config, evaluate, parse_tasks
 from sandbox.ray_cluster import DEFAULT_RETRIES, RayUnavailableError
 from sandbox.output_lock import OutputBusyError
-from sandbox.registry import UnknownNameError, agent_description, agent_names
+from sandbox.perturb import FACTORS, PerturbationError
+from sandbox.registry import UnknownNameError, agent_description, agent_names, get_task
 from sandbox.registry import tasks as registered_tasks
 from sandbox.render import DEFAULT_FRAMING, FRAMINGS
 from sandbox.suites import get_suite, suites
@@ -84,7 +85,8 @@ def build_parser() -> argparse.ArgumentParser:
         prog="sandbox", description="MuJoCo tabletop sandbox: list tasks and agents, evaluate."
     )
     sub = parser.add_subparsers(dest="command", required=True,
-                                metavar="{list,eval,generate,dataset,plot-distances}")
+                                metavar="{list,eval,generate,dataset,plot-distances,"
+                                        "show-perturbations}")
     sub.add_parser("list", help="print the registered tasks, agents and suites")
 
     _add_eval(sub)
@@ -98,6 +100,18 @@ def build_parser() -> argparse.ArgumentParser:
     show.add_argument("--episode", type=_non_negative_int, default=0)
     show.add_argument("--out", type=Path, default=None,
                       help="output folder (default: PATH/inspect)")
+
+    sp = sub.add_parser(
+        "show-perturbations", help="one picture per perturbation factor and level of a task",
+        description="Write FACTOR_LEVEL.png for every perturbation factor that applies to the "
+        "task at levels 0-3, and sheet.png with them all: the first frame for vision factors, "
+        "the frame after --steps oracle steps for physics and control factors.")
+    sp.add_argument("--task", required=True, help="task name (see `sandbox list`)")
+    sp.add_argument("--out", type=Path, required=True, help="output folder (created if needed)")
+    sp.add_argument("--factors", default=None, metavar="F1,F2", help="only these factors")
+    sp.add_argument("--seed", type=_non_negative_int, default=0, help="the episode's seed")
+    sp.add_argument("--steps", type=_non_negative_int, default=10,
+                    help="oracle steps before the picture of a physics or control factor")
 
     pd = sub.add_parser(
         "plot-distances", help="how near several eval runs' episodes came to their goals",
@@ -129,6 +143,9 @@ def _add_eval(sub) -> None:
                     "sampling_steps=10 for the SlotDiT agents")
     ev.add_argument("--episodes", type=_positive_int, default=None,
                     help="episodes per task (default: 50, or the suite's count)")
+    ev.add_argument("--factors", default=None, metavar="F1,F2",
+                    help="with a robustness suite (--suite ood): only these perturbation "
+                    "factors, beside the unperturbed task (see `sandbox list`)")
     ev.add_argument("--seed", type=_non_negative_int, default=0, help="base seed (default: 0)")
     ev.add_argument("--out", type=Path, required=True, help="output folder (created if needed)")
     ev.add_argument("--workers", type=_positive_int, default=1,
@@ -299,6 +316,11 @@ def _list() -> int:
     print("agents:")
     for name in names:
         print(f"  {name:<{width}}  {agent_description(name)}".rstrip())
+    width = max(len(n) for n in FACTORS)
+    print("perturbation factors (TASK@factor=level, levels 0-3; docs/robustness.md):")
+    for name, factor in FACTORS.items():
+        print(f"  {name:<{width}}  {factor.doc.kind}: {factor.doc.changes}; levels 1-3: "
+              f"{'; '.join(factor.doc.levels)}")
     grids = suites()
     width = max((len(n) for n in grids), default=0)
     print("suites:")
@@ -327,10 +349,15 @@ def _eval(args: argparse.Namespace, argv: Sequence[str], parser: argparse.Argume
         if args.suite:
             suite = get_suite(args.suite)
             tasks, episodes = suite.tasks, args.episodes or suite.episodes
+            if args.factors:
+                tasks = _with_factors(tasks, args.factors)
         else:
             tasks, episodes = parse_tasks(args.task), args.episodes or 50
-    except UnknownNameError as e:
+    except (UnknownNameError, PerturbationError) as e:
         parser.exit(2, f"sandbox eval: error: {e}\n")
+    if args.factors and not args.suite:
+        parser.exit(2, "sandbox eval: error: --factors picks factors of a robustness suite "
+                    "(--suite ood); for one task name them in it: TASK@factor=level\n")
     config = EvalConfig(
         tasks=tasks, out=args.out, agent=args.agent, episodes=episodes,
         seed=args.seed, workers=args.workers, max_steps=args.max_steps,
@@ -364,6 +391,34 @@ def _eval(args: argparse.Namespace, argv: Sequence[str], parser: argparse.Argume
     return 0
 
 
+def _show_perturbations(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
+    from sandbox.perturb.sheet import write_sheet  # the picture stack (cv2), for this command
+
+    factors = None if args.factors is None else [
+        f.strip() for f in args.factors.split(",") if f.strip()]
+    try:
+        path = write_sheet(get_task(args.task), args.out, factors, seed=args.seed,
+                           steps=args.steps)
+    except (UnknownNameError, PerturbationError) as e:
+        parser.exit(2, f"sandbox show-perturbations: error: {e}\n")
+    print(f"pictures of every factor and level in {args.out}; all of them: {path}")
+    return 0
+
+
+def _with_factors(tasks: Sequence[str], factors: str) -> tuple[str, ...]:
+    """The suite's unperturbed tasks and those perturbed by one of ``factors`` only."""
+    wanted = {f.strip() for f in factors.split(",") if f.strip()}
+    unknown = sorted(wanted - set(FACTORS))
+    if unknown:
+        raise PerturbationError(f"unknown perturbation factors {', '.join(unknown)}; valid "
+                                f"factors: {', '.join(FACTORS)}")
+    kept = tuple(t for t in tasks if not get_task(t).perturb
+                 or set(get_task(t).perturb) <= wanted)
+    if len(kept) == len([t for t in tasks if not get_task(t).perturb]):
+        raise PerturbationError(f"the suite perturbs none of {', '.join(sorted(wanted))}")
+    return kept
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser()
@@ -380,6 +435,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return _dataset(args, parser)
     if args.command == "plot-distances":
         return _plot_distances(args, parser)
+    if args.command == "show-perturbations":
+        return _show_perturbations(args, parser)
     return _eval(args, argv, parser)
 
 

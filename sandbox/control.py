@@ -173,7 +173,12 @@ class PlanarPushController:
         lim = workspace.max_delta_m
         self.action_space = gym.spaces.Box(-lim, lim, shape=(2,), dtype=np.float32)
         self.target_xy = np.zeros(2)
+        self.target_offset: np.ndarray | None = None  # (x, y) m added to the tracked target
         self._quat = np.asarray(workspace.tool_quat_wxyz, dtype=float)
+
+    def idle_action(self) -> np.ndarray:
+        """The action that leaves the target where it is."""
+        return np.zeros(2)
 
     def target_xyz(self) -> np.ndarray:
         return np.array([*self.target_xy, self.workspace.height_m])
@@ -200,7 +205,10 @@ class PlanarPushController:
         """One 10 Hz step (one video frame per step: the env takes it after the step)."""
         delta = self.validate(action)
         self.target_xy = self.workspace.clip(self.target_xy + delta)
-        q = self.ik.solve(self.target_xyz(), self._quat, self.control_dt)
+        target = self.target_xyz()
+        if self.target_offset is not None:   # a perturbation (sandbox.perturb): a miscalibration
+            target[:2] += self.target_offset
+        q = self.ik.solve(target, self._quat, self.control_dt)
         # Ramp over the first part of the period, then hold: settled by the period's end.
         ramp = int(round(self.ramp_fraction * self.n_substeps))
         self.arm.drive(model, data, q, self.n_substeps, ramp)

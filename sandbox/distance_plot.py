@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sandbox.atomic import atomic_path
+from sandbox.atomic import figure_png
 
 
 def read_distances(folder: str | Path, task: str | None = None
@@ -44,17 +44,11 @@ def plot_goal_distances(runs: dict[str, str | Path], out: str | Path, task: str 
     """``runs`` maps a label to an eval folder. Two panels, the share of episodes whose goal
     distance came under x at their closest and at their end, one curve per run (x in cm,
     up to 40); ``threshold`` (m) draws the task's success threshold."""
-    # matplotlib takes about a second to import: only where a plot is drawn
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt  # after choosing the headless backend
-
     if not runs:
         raise ValueError("plot_goal_distances needs at least one run")
     data = {label: read_distances(folder, task) for label, folder in runs.items()}
-    fig, axes = plt.subplots(1, 2, figsize=(10.0, 3.8), dpi=120, sharey=True)
-    try:
+    with figure_png(out, nrows=1, ncols=2, figsize=(10.0, 3.8), dpi=120,
+                    sharey=True) as (fig, axes):
         for ax, which, name in ((axes[0], 0, "at the episode's closest"),
                                 (axes[1], 1, "at the episode's end")):
             for label, d in data.items():
@@ -73,10 +67,4 @@ def plot_goal_distances(runs: dict[str, str | Path], out: str | Path, task: str 
         axes[1].legend(loc="lower right", fontsize=7)
         if title:
             fig.suptitle(title)
-        fig.tight_layout()
-        Path(out).parent.mkdir(parents=True, exist_ok=True)
-        with atomic_path(out) as tmp:
-            fig.savefig(tmp, format="png")
-    finally:
-        plt.close(fig)
     return Path(out)

@@ -9,12 +9,14 @@ from __future__ import annotations
 
 import numbers
 import string
+from collections.abc import Mapping
 from typing import Any
 
 import gymnasium as gym
 import mujoco
 import numpy as np
 
+from sandbox.perturb import Perturber
 from sandbox.render import DEFAULT_FRAMING, Renderer, check_framing_name, source_size
 from sandbox.task import Task
 
@@ -74,7 +76,8 @@ class TabletopEnv(gym.Env):
                  image_size: tuple[int, int] | None = (180, 320),
                  render_size: tuple[int, int] | None = None,
                  camera: str | None = None, max_episode_steps: int = 200,
-                 framing: str = DEFAULT_FRAMING) -> None:
+                 framing: str = DEFAULT_FRAMING,
+                 perturb: Mapping[str, int] | None = None) -> None:
         """
         Args:
           task: what to build, reset and judge.
@@ -88,6 +91,8 @@ class TabletopEnv(gym.Env):
           framing: for frames of the task camera at another aspect than its own
             (``task.camera_size``): ``"squash"`` resizes the camera's full view, ``"crop"``
             keeps the vertical FOV and cuts the sides (``sandbox.render``).
+          perturb: {factor: level 0-3} of ``sandbox.perturb.FACTORS`` (e.g.
+            ``{"lighting": 2}``), drawn per episode from its seed; level 0 changes nothing.
         """
         if render_mode not in (None, *self.metadata["render_modes"]):
             raise ValueError(
@@ -110,6 +115,8 @@ class TabletopEnv(gym.Env):
         self.model = self.spec_mj.compile()
         self.data = mujoco.MjData(self.model)
         self.controller = task.bind(self.model)
+        self.perturber = Perturber(perturb, task, self.model, self.controller, self.camera)
+        self.perturb = dict(self.perturber.levels)   # the factors above level 0
         self.max_episode_steps = int(max_episode_steps)
         self.metadata = {**self.metadata, "render_fps": int(task.control_hz)}
         self.action_space = self.controller.action_space
@@ -143,7 +150,11 @@ class TabletopEnv(gym.Env):
     def render(self) -> np.ndarray | None:
         if self.render_mode != "rgb_array":
             return None
-        return self.renderer(self.render_size).rgb(self.data, self.camera)
+        return self._camera_image(self.render_size)
+
+    def _camera_image(self, size: tuple[int, int]) -> np.ndarray:
+        rgb = self.renderer(size).rgb(self.data, self.camera)
+        return self.perturber.image(rgb) if self.perturber.image_factors else rgb
 
     @property
     def video_fps(self) -> float:
@@ -197,12 +208,14 @@ class TabletopEnv(gym.Env):
         obs = self.task.observation(self.model, self.data)
         obs["instruction"] = self.task.instruction
         if self.image_size is not None:
-            obs["rgb"] = self.renderer(self.image_size).rgb(self.data, self.camera)
+            obs["rgb"] = self._camera_image(self.image_size)
         return obs
 
     def _info(self, success: bool) -> dict[str, Any]:
         info = {"success": success, "is_success": success, "steps": self.elapsed_steps,
                 **self.task.info()}
+        if self.perturber.active:
+            info["perturbation"] = self.perturber.record
         distance = self.task.goal_distance(self.model, self.data)
         if distance is not None:
             info["goal_distance"] = distance
@@ -214,7 +227,11 @@ class TabletopEnv(gym.Env):
             self._rng = np.random.default_rng(seed)
         self.episode_seed = None if seed is None else int(seed)
         mujoco.mj_resetData(self.model, self.data)
+        if self.perturber.active:
+            self.perturber.restore(self.model)
         self.task.reset(self.model, self.data, self._rng)
+        if self.perturber.active:   # after the task placed its objects: the same scene
+            self.perturber.start_episode(self.model, self.data, self.episode_seed)
         self.elapsed_steps = 0
         self._frames, self._extras = [], []
         if self._recording:
@@ -225,6 +242,8 @@ class TabletopEnv(gym.Env):
         if self._rng is None:
             raise RuntimeError("call reset() before step()")
         check_action(action, self.action_space)
+        if self.perturber.action_factors:
+            action = self.perturber.action(action)
         self.controller.step(self.model, self.data, action,
                              on_frame=self._record if self._recording else None)
         self.elapsed_steps += 1

@@ -67,6 +67,7 @@ class EpisodeResult:
     goal_distance: float | None = None
     start_goal_distance: float | None = None
     closest_goal_distance: float | None = None
+    perturbation: dict[str, Any] | None = None   # what a perturbed env drew (sandbox.perturb)
 
     @property
     def seed(self) -> int:
@@ -87,6 +88,7 @@ class EpisodeResult:
             "goal_distance": self.goal_distance,
             "start_goal_distance": self.start_goal_distance,
             "closest_goal_distance": self.closest_goal_distance,
+            **({} if self.perturbation is None else {"perturbation": self.perturbation}),
         }
 
 
@@ -119,6 +121,7 @@ def run_episode(spec: EpisodeSpec, env: "gym.Env", agent: "Agent",
             env.unwrapped.record_frames = True
     obs, info = env.reset(seed=spec.seed)
     instruction = instruction_text(obs.get("instruction", info.get("instruction")))
+    perturbation = info.get("perturbation")
     frames: list[np.ndarray] | None = None
     if record_video:
         frames = _frames(env)
@@ -152,6 +155,7 @@ def run_episode(spec: EpisodeSpec, env: "gym.Env", agent: "Agent",
         goal_distance=None if final is None else float(final),
         start_goal_distance=None if first is None else float(first),
         closest_goal_distance=None if closest is None else float(closest),
+        perturbation=perturbation,
     )
 
 

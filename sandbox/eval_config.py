@@ -8,6 +8,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from sandbox.env import check_image_size
+from sandbox.perturb import PerturbationError
 from sandbox.ray_cluster import DEFAULT_RETRIES, RayResources
 from sandbox.registry import UnknownNameError, agent_names, check_agent_options, get_task
 from sandbox.render import check_framing_name
@@ -71,7 +72,10 @@ def check_config(config: EvalConfig) -> None:
             check_framing_name(config.framing)
         except ValueError as e:
             raise EvalConfigError(str(e)) from e
-    specs = [get_task(name) for name in config.tasks]
+    try:
+        specs = [get_task(name) for name in config.tasks]
+    except PerturbationError as e:    # a perturbed task name with a bad factor or level
+        raise EvalConfigError(str(e)) from e
     if config.agent not in agent_names():
         raise UnknownNameError(
             f"unknown agent {config.agent!r}; valid agents: {', '.join(agent_names())}"

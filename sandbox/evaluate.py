@@ -47,7 +47,7 @@ import numpy as np
 from tqdm import tqdm
 
 import sandbox
-from sandbox.atomic import atomic_path, write_text_atomic
+from sandbox.atomic import figure_png, write_text_atomic
 from sandbox.episode import EpisodeSpec
 from sandbox.episode_runner import EpisodeError, EpisodeRunner, ask_agent
 from sandbox.eval_config import TASK_DEFAULT, EvalConfig, EvalConfigError, check_config
@@ -55,6 +55,7 @@ from sandbox.evaluate_ray import iter_results_ray
 from sandbox.output_lock import output_lock
 from sandbox.registry import (agent_observation_size,
                               agent_provenance, get_task)
+from sandbox.robustness import robustness, robustness_markdown, write_robustness_plot
 from sandbox.step_reports import QueueReport, StepSink, Throttle, relay
 from sandbox.suites import get_suite
 from sandbox.video import CODEC, PIX_FMT
@@ -85,9 +86,10 @@ def episode_seed(base_seed: int, task: str, episode: int) -> int:
 
 def task_episode_seed(base_seed: int, task: str, episode: int) -> int:
     """The task's own seed scheme if it has one, else ``episode_seed``."""
-    scheme = get_task(task).episode_seed
-    if scheme is None:
-        return episode_seed(base_seed, task, episode)
+    spec = get_task(task)
+    if spec.episode_seed is None:   # a perturbed task is seeded as its unperturbed base
+        return episode_seed(base_seed, spec.base or task, episode)
+    scheme = spec.episode_seed
     return int(scheme(base_seed, episode))
 
 
@@ -391,10 +393,17 @@ def assemble_results(config: EvalConfig, specs: list[EpisodeSpec], done: list[di
 
 
 def write_outputs(out: Path, results: dict[str, Any]) -> None:
-    """results.json, results.md and success.png, each atomically."""
+    """results.json, results.md and success.png, each atomically; with perturbed tasks also
+    the robustness table and plot (``sandbox.robustness``)."""
+    report = robustness(results)
+    if report is not None:
+        results["robustness"] = report
     write_json(out / "results.json", results)
     write_text(out / "results.md", results_markdown(results))
     write_success_plot(out / "success.png", results)
+    if report is not None:
+        write_text(out / "robustness.md", robustness_markdown(results))
+        write_robustness_plot(out / "robustness.png", results)
 
 
 # -- resuming -------------------------------------------------------------------------------
@@ -555,6 +564,9 @@ def run_metadata(config: EvalConfig, date: str, eval_s: float, done: list[dict[s
         "agent_settings": {d["entry"]["task"]: d.get("agent_settings") for d in done},
         # which weights the agent ran with (None for agents without checkpoints)
         "agent_checkpoints": {t: checkpoints[t] for t in runnable},
+        # the perturbation factors and levels of perturbed tasks (sandbox.perturb)
+        "perturbations": {t: dict(get_task(t).perturb) for t in config.tasks
+                          if get_task(t).perturb},
     }
 
 
@@ -665,11 +677,6 @@ def results_markdown(results: dict[str, Any]) -> str:
 
 
 def write_success_plot(path: Path, results: dict[str, Any]) -> Path:
-    import matplotlib  # heavy: loaded only when a run writes its plot
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt  # after choosing the headless backend
-
     names = [n for n, a in results["per_task"].items()
              if not a.get("not_run") and a["episodes"]]   # an interrupted run may have none
     aggs = [results["per_task"][n] for n in names]
@@ -678,8 +685,8 @@ def write_success_plot(path: Path, results: dict[str, Any]) -> Path:
     lows = np.array([a["wilson_95"][0] for a in aggs])
     highs = np.array([a["wilson_95"][1] for a in aggs])
     x = np.arange(len(names))
-    fig, ax = plt.subplots(figsize=(max(4.0, 1.0 + 0.9 * len(names)), 4.0), dpi=120)
-    try:
+    with figure_png(path, figsize=(max(4.0, 1.0 + 0.9 * len(names)), 4.0),
+                    dpi=120) as (fig, ax):
         ax.bar(x, rates, color="tab:blue", alpha=0.8, width=0.6)
         ax.errorbar(x, rates, yerr=np.vstack([rates - lows, highs - rates]), fmt="none",
                     ecolor="black", capsize=4, linewidth=1)
@@ -699,11 +706,6 @@ def write_success_plot(path: Path, results: dict[str, Any]) -> Path:
         ax.set_title(f"agent {meta['agent']}, {meta['episodes_per_task']} episodes/task, "
                      f"seed {meta['base_seed']}", fontsize=9)
         ax.grid(axis="y", alpha=0.3)
-        fig.tight_layout()
-        with atomic_path(path) as tmp:
-            fig.savefig(tmp, format="png")
-    finally:
-        plt.close(fig)
     return path
 
 

@@ -58,6 +58,8 @@ class PickPlaceResult:
 class PickPlaceController:
     """Turns ``[pick_xyz, place_xyz(, place_yaw)]`` into a suction pick-and-place."""
 
+    position_slices = (slice(0, 2), slice(3, 5))   # the (x, y) of pick and place in an action
+
     def __init__(self, robot: RobotDescription, model: mujoco.MjModel, suction: Suction,
                  tool_quat_wxyz: np.ndarray, free_bodies: list[str],
                  cfg: PickPlaceConfig = PickPlaceConfig(),

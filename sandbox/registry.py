@@ -10,12 +10,14 @@ way. ``Agent``, ``AgentFactory`` and ``NO_PREFERENCE`` are re-exported from ``sa
 from __future__ import annotations
 
 from collections.abc import Iterator, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
+from functools import partial
 from importlib.metadata import entry_points
 from typing import TYPE_CHECKING, Any, Callable
 
 from sandbox.agent import (NO_PREFERENCE, Agent, AgentFactory, FunctionFactory, as_agent,
                            first_doc_line)
+from sandbox.perturb import FACTORS, check_levels, levels_text, parse_levels
 
 if TYPE_CHECKING:
     import gymnasium as gym
@@ -28,6 +30,7 @@ __all__ = ["NO_PREFERENCE", "Agent", "AgentFactory", "FrozenMapping", "TaskSpec"
 TASK_GROUP = "sandbox.tasks"
 AGENT_GROUP = "sandbox.agents"
 ORACLE = "oracle"
+PERTURB_SEPARATOR = "@"
 
 OracleFactory = Callable[..., Agent]
 """``make_oracle(env, seed, **options) -> Agent``: a task's scripted oracle."""
@@ -83,9 +86,16 @@ class TaskSpec:
     agent_defaults: Mapping[str, Any] = field(default_factory=FrozenMapping)
     """The planning loop a planning agent uses on this task unless overridden (``mode``,
     ``horizon``, ``execute``); read it with ``default_config()``."""
+    perturb: Mapping[str, int] = field(default_factory=FrozenMapping)
+    """The perturbation factors above level 0 its envs run with (``sandbox.perturb``); a
+    task named ``BASE@factor=level[+factor=level]`` is BASE with these."""
+    base: str | None = None
+    """For a perturbed task, the unperturbed task's name: episodes are seeded as its are, so
+    episode i of both has the same scene and instruction."""
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "agent_defaults", FrozenMapping(self.agent_defaults))
+        object.__setattr__(self, "perturb", FrozenMapping(self.perturb))
 
     def default_config(self) -> dict[str, Any]:
         """A fresh copy of ``agent_defaults``, free to change."""
@@ -139,12 +149,38 @@ def agents() -> dict[str, AgentFactory]:
 
 
 def get_task(name: str) -> TaskSpec:
+    """The task ``name``: a registered one, or ``BASE@factor=level[+factor=level]``, the
+    registered task BASE under those perturbations (``sandbox.perturb.FACTORS``)."""
     table = tasks()
-    if name not in table:
-        raise UnknownNameError(
-            f"unknown task {name!r}; valid tasks: {', '.join(sorted(table))}"
-        )
-    return table[name]
+    if name in table:
+        return table[name]
+    base, sep, levels = name.partition(PERTURB_SEPARATOR)
+    if sep and base in table:
+        return perturbed(table[base], parse_levels(levels), name)
+    raise UnknownNameError(
+        f"unknown task {name!r}; valid tasks: {', '.join(sorted(table))} (and any of them "
+        f"perturbed, e.g. {sorted(table)[0]}{PERTURB_SEPARATOR}lighting=2; `sandbox list` "
+        f"shows the factors)"
+    )
+
+
+def perturbed(spec: TaskSpec, levels: Mapping[str, int], name: str | None = None) -> TaskSpec:
+    """``spec`` under the perturbation ``levels`` ({factor: level}, checked; levels 0 are
+    dropped), named ``name`` or ``BASE@levels``."""
+    base = spec.base or spec.name
+    merged = check_levels({**spec.perturb, **levels}, FACTORS)
+    if not merged:
+        return get_task(base)
+    return replace(spec, name=name or f"{base}{PERTURB_SEPARATOR}{levels_text(merged)}",
+                   make_env=partial(_perturbed_env, spec.make_env, FrozenMapping(merged)),
+                   perturb=merged, base=base,
+                   tags=(*spec.tags, "perturbed",
+                         *(f"perturb-{k}-{v}" for k, v in merged.items())),
+                   description=f"{spec.description} (perturbed: {levels_text(merged)})")
+
+
+def _perturbed_env(make_env: Callable[..., "gym.Env"], levels: Mapping[str, int], **kwargs):
+    return make_env(perturb={**levels, **dict(kwargs.pop("perturb", None) or {})}, **kwargs)
 
 
 def agent_names() -> list[str]:

@@ -15,6 +15,8 @@ import mujoco
 import numpy as np
 
 
+SURFACE_GEOMS = ("board", "table")
+
 FrameHook = Callable[[], None]
 """Called by a controller during a long motion whenever a video frame is due."""
 
@@ -76,6 +78,19 @@ class Task(ABC):
         """The names of the objects this task's episodes may put on the scene, where it has a
         fixed set (LanguageTable's block set); empty where objects vary (the default)."""
         return ()
+
+    def surface_geoms(self, model: mujoco.MjModel) -> np.ndarray:
+        """Geom ids of the board or table top the objects lie on (``board_color`` shades them);
+        the default finds the geoms named in ``SURFACE_GEOMS``."""
+        names = [n for n in SURFACE_GEOMS
+                 if mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, n) >= 0]
+        return np.array([model.geom(n).id for n in names], dtype=int)
+
+    def floor_materials(self, model: mujoco.MjModel) -> np.ndarray:
+        """Material ids of the floor (``floor_texture`` changes them); the default finds the
+        material named ``floor`` (``sandbox.scene.tabletop``'s)."""
+        found = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_MATERIAL, "floor")
+        return np.array([found] if found >= 0 else [], dtype=int)
 
     def info(self) -> dict[str, Any]:
         """JSON-serialisable facts about the current episode (targets, chosen blocks)."""

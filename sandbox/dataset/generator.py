@@ -60,7 +60,7 @@ from sandbox.evaluate import episode_seed, terminate_raises, worker_environ
 from sandbox.output_lock import output_lock
 from sandbox.ray_cluster import (DEFAULT_RETRIES, RayResources, capacity, connected,
                                  progress_queue)
-from sandbox.registry import (NO_PREFERENCE, UnknownNameError, agent_names,
+from sandbox.registry import (NO_PREFERENCE, PERTURB_SEPARATOR, UnknownNameError, agent_names,
                               agent_observation_framing, agent_observation_size, get_task,
                               make_agent, tasks)
 from sandbox.render import DEFAULT_FRAMING, LEGACY_FRAMING, check_framing_name
@@ -141,19 +141,22 @@ class GenerateProgress:
 
 
 def resolve_task(task: str, split: str) -> str:
-    """``cliport-seen`` + split ``train`` -> ``cliport-seen-train`` where that task exists."""
-    candidate = f"{task}-{split}"
+    """``cliport-seen`` + split ``train`` -> ``cliport-seen-train`` where that task exists
+    (``cliport-seen@lighting=2`` -> ``cliport-seen-train@lighting=2``)."""
+    base, sep, levels = task.partition(PERTURB_SEPARATOR)
+    candidate = f"{base}-{split}"
     if candidate in tasks():
-        return candidate
+        task = f"{candidate}{sep}{levels}"
     get_task(task)  # raises with the list of valid names
     return task
 
 
 def attempt_seed(cfg: GenerateConfig, task: str, attempt: int) -> int:
-    scheme = get_task(task).episode_seed
-    if scheme is not None:
-        return int(scheme(cfg.seed, attempt))
-    return episode_seed(cfg.seed, f"{task}:{cfg.split}", attempt)
+    spec = get_task(task)
+    if spec.episode_seed is not None:
+        return int(spec.episode_seed(cfg.seed, attempt))
+    # a perturbed task's attempts are seeded as its unperturbed base's
+    return episode_seed(cfg.seed, f"{spec.base or task}:{cfg.split}", attempt)
 
 
 def _shard_json(root: Path, shard: int) -> Path:
@@ -559,6 +562,7 @@ def _generate_locked(cfg: GenerateConfig, task: str, root: Path,
     finalize(root, order, fps=env.unwrapped.video_fps, robot_type=robot,
              max_episodes=cfg.episodes, extra_info={
                  "sandbox": {"task": task, "split": cfg.split, "agent": cfg.agent,
+                             "perturb": dict(get_task(task).perturb),
                              "oracle_options": dict(cfg.oracle_options),
                              "prefix_agent": cfg.prefix_agent,
                              "prefix_steps": cfg.prefix_steps,

@@ -168,7 +168,7 @@ def test_a_plain_function_factory_still_works(tmp_path):
 def test_suites_come_from_the_entry_point():
     points = {ep.name: ep for ep in entry_points(group=SUITE_GROUP)}
     assert points["paper"].value == "agents.suites:suites"
-    assert [s.name for s in points["paper"].load()()] == ["paper-control"]
+    assert [s.name for s in points["paper"].load()()] == ["paper-control", "ood", "ood-cliport"]
     assert get_suite("paper-control") is suites()["paper-control"]
     suite = get_suite("paper-control")
     assert suite.episodes == 200 and len(suite.tasks) == 8
@@ -176,7 +176,7 @@ def test_suites_come_from_the_entry_point():
     assert suite.reference["gt-slots"]["cliport-seen"] == 87.0
     core = Path(suites_module.__file__).read_text()        # the core holds no paper's figures
     assert "Plepi" not in core and "74.5" not in core and "SUITES" not in core
-    with pytest.raises(KeyError, match="valid suites: paper-control"):
+    with pytest.raises(KeyError, match="valid suites: ood, ood-cliport, paper-control"):
         get_suite("nope")
 
 
