@@ -79,15 +79,19 @@ def write_robustness_plot(path: Path, results: dict[str, Any]) -> Path | None:
     report = robustness(results)
     if not report:
         return None
+    import matplotlib  # loaded by figure_png anyway: here for its colour map
+
+    colors = matplotlib.colormaps["tab20"]
     with figure_png(path, nrows=1, ncols=len(report), figsize=(6.5 * len(report), 4.5),
                     dpi=120, squeeze=False) as (fig, axes):
         for ax, (base, entry) in zip(axes[0], report.items()):
             base_rate = (entry["baseline"] or {}).get("success_rate", np.nan)
-            for factor, by_level in entry["factors"].items():
+            for i, (factor, by_level) in enumerate(entry["factors"].items()):
                 levels = [0, *sorted(by_level)]
                 rates = [base_rate, *(by_level[lv]["success_rate"] for lv in levels[1:])]
                 style = "-" if FACTORS[factor].doc.kind == "vision" else "--"
-                ax.plot(levels, rates, style, marker="o", label=factor, linewidth=1.2)
+                ax.plot(levels, rates, style, marker="os^Dv<>"[i % 7], label=factor,
+                        linewidth=1.2, color=colors(i % 20))
             ax.axhline(base_rate, color="black", linewidth=0.8, alpha=0.5)
             ax.set_xticks(LEVELS)
             ax.set_xlabel("perturbation level (0 = none)")
