@@ -40,8 +40,10 @@ class GTSlotsAgent(Agent):
                              f"SlotDiT's plans: give it a first_last IDM")
         self.env = env.unwrapped
         base = self.env
+        # the same perturbations (sandbox.perturb), drawn alike from the episode's seed
         self.shadow = TabletopEnv(base.task.replica(), image_size=image_size,
-                                  max_episode_steps=10 ** 6, framing=base.framing)
+                                  max_episode_steps=10 ** 6, framing=base.framing,
+                                  perturb=getattr(base, "perturb", None))
         self.oracle = make_oracle(self.shadow, seed)
         self.observer, self.idm, self.cfg = observer, idm.eval(), cfg
         self.action_space = env.action_space
