@@ -246,3 +246,22 @@ def test_the_ood_suite_with_chosen_factors_writes_the_robustness_table_and_plot(
     assert [e["instruction"] for e in perturbed] == [e["instruction"] for e in baseline]
     assert perturbed[0]["perturbation"]["levels"] == {"lighting": 1}
     assert "perturbation" not in baseline[0]
+
+
+def test_a_perturbed_dataset_records_its_factors_and_keeps_the_base_tasks_episodes(tmp_path):
+    from sandbox.dataset.generator import GenerateConfig, generate  # the video stack
+    from sandbox.dataset.reader import SandboxDataset
+
+    infos, data = {}, {}
+    for name in ("lt-block4-b2b", "lt-block4-b2b@lighting=2"):
+        root = tmp_path / name.replace("@", "_")
+        infos[name] = generate(GenerateConfig(task=name, out=root, episodes=2,
+                                              image_size=(32, 32), progress=False))
+        data[name] = SandboxDataset(root)
+    assert infos["lt-block4-b2b@lighting=2"]["sandbox"]["sandbox"]["perturb"] == {"lighting": 2}
+    assert infos["lt-block4-b2b"]["sandbox"]["sandbox"]["perturb"] == {}
+    plain, lit = data["lt-block4-b2b"], data["lt-block4-b2b@lighting=2"]
+    for e in range(2):    # the same seeds, scenes and actions; other pictures
+        assert plain.seed(e) == lit.seed(e) and plain.instruction(e) == lit.instruction(e)
+        np.testing.assert_array_equal(plain.table(e)["action"], lit.table(e)["action"])
+        assert not np.array_equal(plain.frames(e), lit.frames(e))
