@@ -39,6 +39,7 @@ import torch
 from agents import cliport_state
 from agents.checkpoint import CheckpointError
 from agents.control.agent import ControlConfig, planned_frames
+from agents.control.plan_quality import check_slot_layouts
 from agents.latents import Latents
 from tasks.cliport.colors import COLORS
 from tasks.cliport.instructions import instruction
@@ -224,12 +225,7 @@ def sample_finals(predictor, idm, start: torch.Tensor, generated: int, texts: li
 
 def _check(predictor, idm, lat: Latents) -> None:
     """Refuse a predictor, IDM and latents of different slot layouts, or a closed-loop IDM."""
-    layouts = {"predictor": (predictor.spec.get("num_slots"), predictor.spec.get("slot_dim")),
-               "idm": (idm.cfg.num_slots, idm.cfg.slot_dim),
-               "latents": tuple(lat.slots.shape[1:])}
-    if len(set(layouts.values())) > 1:
-        raise CheckpointError(f"eval-plans: the predictor, the IDM and the latents have "
-                              f"different (slots, slot dim): {layouts}")
+    check_slot_layouts(predictor, idm, lat)
     if predictor.spec.get("layout") != cliport_state.LAYOUT:
         raise CheckpointError(f"eval-plans: the predictor was trained on "
                               f"{predictor.spec.get('layout')!r} latents, not CLIPort state")

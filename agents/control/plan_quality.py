@@ -49,14 +49,19 @@ def frame_rows(lat: Latents, starts: list[tuple[int, int]], frames: int) -> torc
     return index[:, None] + torch.arange(frames)
 
 
-def _check(predictor, idm, lat: Latents) -> None:
-    """Refuse a predictor, IDM and latents of different slot layouts, or of open-loop plans."""
+def check_slot_layouts(predictor, idm, lat: Latents) -> None:
+    """Refuse a predictor, IDM and latents of different (slots, slot dim)."""
     layouts = {"predictor": (predictor.spec.get("num_slots"), predictor.spec.get("slot_dim")),
                "idm": (idm.cfg.num_slots, idm.cfg.slot_dim),
                "latents": tuple(lat.slots.shape[1:])}
     if len(set(layouts.values())) > 1:
         raise CheckpointError(f"eval-plans: the predictor, the IDM and the latents have "
                               f"different (slots, slot dim): {layouts}")
+
+
+def _check(predictor, idm, lat: Latents) -> None:
+    """Refuse a predictor, IDM and latents of different slot layouts, or of open-loop plans."""
+    check_slot_layouts(predictor, idm, lat)
     if predictor.spec.get("representation") != lat.spec.get("representation"):
         raise CheckpointError(f"eval-plans: the predictor was trained on "
                               f"{predictor.spec.get('representation')!r} latents, these are "
