@@ -18,7 +18,6 @@ episodes' results are written.
 from __future__ import annotations
 
 import contextlib
-import os
 import shutil
 import tempfile
 from collections.abc import Iterator
@@ -55,9 +54,6 @@ class EpisodeActor:
             path.unlink()
         return result
 
-    def pid(self) -> int:
-        return os.getpid()
-
     def close(self) -> None:
         self.runner.close()
         shutil.rmtree(self._videos, ignore_errors=True)
@@ -73,7 +69,7 @@ def iter_results_ray(config: EvalConfig, specs: list[EpisodeSpec],
     resources = config.ray_resources()
     with connected(resources) as ray:
         count = min(len(specs), capacity(ray, resources), config.ray_actors or len(specs))
-        queue = None if on_step is None else progress_queue(ray)
+        queue = None if on_step is None else progress_queue()
         reporting = contextlib.nullcontext() if queue is None else relay(queue, on_step)
         try:
             with reporting:

@@ -116,8 +116,9 @@ def capacity(ray, resources: RayResources) -> int:
     return n
 
 
-def progress_queue(ray):
-    """A queue (a Ray actor that takes no CPU) for the tasks' progress reports."""
-    from ray.util.queue import Queue  # the optional dependency, imported with ray itself
+def progress_queue():
+    """A queue (a Ray actor that takes no CPU) for the tasks' progress reports, on the cluster
+    this process is connected to."""
+    from ray.util.queue import Queue  # the optional dependency, once connected()
 
     return Queue(actor_options={"num_cpus": 0})

@@ -383,7 +383,7 @@ def _run_ray(cfg: GenerateConfig, task: str, shards: list[int],
     cfg = dataclasses.replace(cfg, out=Path(cfg.out).resolve())  # workers have other cwds
     with connected(resources) as ray:
         capacity(ray, resources)   # at least one task fits, else say why not
-        events = progress_queue(ray)
+        events = progress_queue()
         remote = ray.remote(_ray_shard).options(**resources.options(),
                                                 max_retries=resources.retries)
         pending = {remote.remote(cfg, task, s, events): s for s in shards}

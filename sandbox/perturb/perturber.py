@@ -59,8 +59,10 @@ class Perturber:
         self.image_factors = [f for f in chosen if isinstance(f, ImageFactor)]
         self.action_factors = [f for f in chosen if isinstance(f, ActionFactor)]
         self.camera_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, camera)
+        # the parameters scene factors change, kept only where some will (not for every env)
         self._nominal = ({k: getattr(model, k).copy() for k in RESTORED_FIELDS},
-                         {k: np.array(getattr(model.vis.headlight, k)) for k in HEADLIGHT_FIELDS})
+                         {k: np.array(getattr(model.vis.headlight, k)) for k in HEADLIGHT_FIELDS}
+                         ) if self.scene else ({}, {})
         self._unseeded = np.random.default_rng(STREAM)   # seeds for resets without a seed
         self._image_rngs: dict[str, np.random.Generator] = {}
         self._filters: list = []
