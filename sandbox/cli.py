@@ -7,21 +7,30 @@
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import sys
 import traceback
 from pathlib import Path
 from typing import Sequence
 
+from sandbox.atomic import write_text_atomic
 from sandbox.episode_runner import AgentBuildError, EpisodeError
 from sandbox.eval_config import TASK_DEFAULT
 from sandbox.evaluate import EvalConfig, EvalConfigError, check_config, evaluate, parse_tasks
 from sandbox.ray_cluster import DEFAULT_RETRIES, RayUnavailableError
-from sandbox.output_lock import OutputBusyError
+from sandbox.output_lock import OutputBusyError, output_lock
 from sandbox.perturb import FACTORS, PerturbationError
 from sandbox.registry import UnknownNameError, agent_description, agent_names, get_task
 from sandbox.registry import tasks as registered_tasks
 from sandbox.render import DEFAULT_FRAMING, FRAMINGS
+from sandbox.robustness import (
+    MergeError,
+    merge_results,
+    robustness,
+    robustness_markdown,
+    write_robustness_plot,
+)
 from sandbox.suites import get_suite, suites
 
 
@@ -86,7 +95,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = parser.add_subparsers(dest="command", required=True,
                                 metavar="{list,eval,generate,dataset,plot-distances,"
-                                        "show-perturbations}")
+                                        "show-perturbations,robustness}")
     sub.add_parser("list", help="print the registered tasks, agents and suites")
 
     _add_eval(sub)
@@ -112,6 +121,14 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--seed", type=_non_negative_int, default=0, help="the episode's seed")
     sp.add_argument("--steps", type=_non_negative_int, default=10,
                     help="oracle steps before the picture of a physics or control factor")
+
+    rb = sub.add_parser(
+        "robustness", help="one robustness table and plot from several eval runs of an agent",
+        description="Merge the results of `sandbox eval` runs of one agent over perturbed tasks "
+        "(e.g. the factors of --suite ood run in parts, or on several machines) and write "
+        "robustness.md, robustness.png and robustness.json into --out.")
+    rb.add_argument("runs", nargs="+", type=Path, metavar="FOLDER", help="an eval run's --out")
+    rb.add_argument("--out", type=Path, required=True, help="output folder (created if needed)")
 
     pd = sub.add_parser(
         "plot-distances", help="how near several eval runs' episodes came to their goals",
@@ -405,6 +422,35 @@ def _show_perturbations(args: argparse.Namespace, parser: argparse.ArgumentParse
     return 0
 
 
+def _robustness(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
+    runs = {}
+    for folder in args.runs:
+        path = folder / "results.json"
+        try:
+            runs[str(folder)] = json.loads(path.read_text())
+        except (OSError, ValueError) as e:
+            parser.exit(2, f"sandbox robustness: error: {path} cannot be read ({e}); give the "
+                           f"--out folder of a finished `sandbox eval` run\n")
+    try:
+        merged = merge_results(runs)
+    except MergeError as e:
+        parser.exit(2, f"sandbox robustness: error: {e}\n")
+    if robustness(merged) is None:
+        parser.exit(2, "sandbox robustness: error: the runs have no perturbed tasks of one "
+                       "factor (run `sandbox eval --suite ood`)\n")
+    try:
+        with output_lock(args.out):
+            merged["robustness"] = robustness(merged)
+            write_text_atomic(args.out / "robustness.json", json.dumps(merged, indent=1) + "\n")
+            write_text_atomic(args.out / "robustness.md", robustness_markdown(merged))
+            write_robustness_plot(args.out / "robustness.png", merged)
+    except OutputBusyError as e:
+        parser.exit(2, f"sandbox robustness: error: {e}\n")
+    print(f"robustness of {len(merged['per_task'])} tasks from {len(runs)} runs: "
+          f"{args.out / 'robustness.md'}, {args.out / 'robustness.png'}")
+    return 0
+
+
 def _with_factors(tasks: Sequence[str], factors: str) -> tuple[str, ...]:
     """The suite's unperturbed tasks and those perturbed by one of ``factors`` only."""
     wanted = {f.strip() for f in factors.split(",") if f.strip()}
@@ -437,6 +483,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return _plot_distances(args, parser)
     if args.command == "show-perturbations":
         return _show_perturbations(args, parser)
+    if args.command == "robustness":
+        return _robustness(args, parser)
     return _eval(args, argv, parser)
 
 

@@ -17,6 +17,7 @@ import mujoco
 import numpy as np
 
 from sandbox.perturb import Perturber
+from sandbox.perturb.perturber import edit_spec
 from sandbox.render import DEFAULT_FRAMING, Renderer, check_framing_name, source_size
 from sandbox.task import Task
 
@@ -112,6 +113,7 @@ class TabletopEnv(gym.Env):
         sizes += [s for s in map(self._source, sizes) if s is not None]
         buffer = (max(640, *(s[0] for s in sizes)), max(640, *(s[1] for s in sizes)))
         self.spec_mj = task.build(buffer)
+        edit_spec(perturb, task, self.spec_mj)   # what perturbations add (none at level 0)
         self.model = self.spec_mj.compile()
         self.data = mujoco.MjData(self.model)
         self.controller = task.bind(self.model)
@@ -232,6 +234,8 @@ class TabletopEnv(gym.Env):
         self.task.reset(self.model, self.data, self._rng)
         if self.perturber.active:   # after the task placed its objects: the same scene
             self.perturber.start_episode(self.model, self.data, self.episode_seed)
+            for renderer in self._renderers.values():   # meshes and textures it changed
+                renderer.upload(**self.perturber.uploads)
         self.elapsed_steps = 0
         self._frames, self._extras = [], []
         if self._recording:

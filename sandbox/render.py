@@ -15,6 +15,7 @@ frames. ``FRAMINGS`` names them; the env chooses (``source`` size here).
 from __future__ import annotations
 
 import os
+from collections.abc import Iterable
 
 import sandbox  # noqa: F401  (chooses MUJOCO_GL before mujoco loads)
 from sandbox import gl_backend
@@ -68,6 +69,19 @@ class Renderer:
         self._option = mujoco.MjvOption()
         mujoco.mjv_defaultOption(self._option)
         self._option.sitegroup[:] = 0  # sites are markers for code, not for cameras
+
+    def upload(self, meshes: Iterable[int] = (), textures: Iterable[int] = ()) -> None:
+        """Send ``meshes`` and ``textures`` of the model to the GPU again after their data
+        changed in the model (the context holds copies made when it was created)."""
+        meshes, textures = list(meshes), list(textures)
+        if not (meshes or textures):
+            return
+        context = self._renderer._mjr_context     # mujoco.Renderer keeps no public handle
+        self._renderer._gl_context.make_current()
+        for mesh in meshes:
+            mujoco.mjr_uploadMesh(self.model, context, int(mesh))
+        for tex in textures:
+            mujoco.mjr_uploadTexture(self.model, context, int(tex))
 
     def _update(self, data: mujoco.MjData, camera: str | int) -> None:
         if isinstance(camera, str) and mujoco.mj_name2id(

@@ -10,6 +10,7 @@ are seeded as their base).
 
 from __future__ import annotations
 
+import json
 from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
@@ -30,6 +31,68 @@ def ood_tasks(base: str, factors: Iterable[str] | None = None,
                     for lv in levels if lv))
 
 
+class MergeError(ValueError):
+    """Runs that cannot be reported together (other agents, episodes or seeds, a task in two
+    runs with other results, or a run that is not finished)."""
+
+
+MERGE_KEYS = ("agent", "agent_options", "agent_checkpoints", "episodes_per_task", "base_seed",
+              "max_steps", "image_size", "framing")
+"""What runs merged into one report must share."""
+
+
+def _setting(meta: dict[str, Any], key: str) -> Any:
+    """A run's setting as runs are compared: the checkpoints as the set used (per task in
+    ``results.json``, the same for every task of one agent)."""
+    value = meta.get(key)
+    if key == "agent_checkpoints" and isinstance(value, dict):
+        return sorted({json.dumps(v, sort_keys=True) for v in value.values()})
+    return value
+
+
+def _short(value: Any, limit: int = 160) -> str:
+    text = repr(value)
+    return text if len(text) <= limit else text[:limit] + "..."
+
+
+def merge_results(runs: dict[str, dict[str, Any]]) -> dict[str, Any]:
+    """The ``results.json`` of several runs of one agent (by their folder's name) as one, for a
+    report over every factor they ran between them (e.g. factors added later, or cells run on
+    several machines)."""
+    if not runs:
+        raise MergeError("no runs to merge")
+    (first_name, first), *rest = runs.items()
+    merged = {"metadata": {**{k: first["metadata"].get(k) for k in MERGE_KEYS},
+                           "merged_runs": list(runs)}, "per_task": {}, "per_episode": []}
+    where: dict[str, str] = {}
+    for name, results in runs.items():
+        meta = results["metadata"]
+        if meta.get("partial"):
+            raise MergeError(f"{name} is a partial run; finish it with --resume first")
+        differ = [f"{k} {_short(_setting(meta, k))} (not {_short(_setting(first['metadata'], k))}"
+                  f" as in {first_name})" for k in MERGE_KEYS
+                  if _setting(meta, k) != _setting(first["metadata"], k)]
+        if differ:
+            raise MergeError(f"{name} was run with other settings: {'; '.join(differ)}")
+        for task, agg in results["per_task"].items():
+            episodes = [e for e in results["per_episode"] if e["task"] == task]
+            if task in merged["per_task"]:
+                if _outcomes(episodes) != _outcomes([e for e in merged["per_episode"]
+                                                      if e["task"] == task]):
+                    raise MergeError(f"task {task} is in {where[task]} and {name} with other "
+                                     f"results; merge runs of distinct cells (or the same run)")
+                continue
+            merged["per_episode"] += episodes
+            merged["per_task"][task], where[task] = agg, name
+    return merged
+
+
+def _outcomes(episodes: list[dict[str, Any]]) -> list[tuple[Any, ...]]:
+    """What two runs of a task must share to be merged (timings may differ)."""
+    return sorted((e.get("episode"), e.get("seed"), e.get("success"), e.get("steps"))
+                  for e in episodes)
+
+
 def robustness(results: dict[str, Any]) -> dict[str, Any] | None:
     """{base: {"baseline": aggregate, "factors": {factor: {level: aggregate}}}} for the
     single-factor perturbed tasks of ``results`` (None when it has none)."""
@@ -44,6 +107,10 @@ def robustness(results: dict[str, Any]) -> dict[str, Any] | None:
         entry = out.setdefault(spec.base, {"baseline": results["per_task"].get(spec.base),
                                            "factors": {}})
         entry["factors"].setdefault(factor, {})[int(level)] = agg
+    order = list(FACTORS)
+    for entry in out.values():      # rows in the factors' order, whatever the runs' order
+        entry["factors"] = dict(sorted(entry["factors"].items(),
+                                       key=lambda item: order.index(item[0])))
     return out or None
 
 

@@ -74,6 +74,11 @@ class Task(ABC):
         robot = getattr(self, "robot", None)
         return robot.geoms(model) if robot is not None else np.zeros(0, dtype=int)
 
+    def resizable_objects(self, model: mujoco.MjModel) -> dict[str, np.ndarray]:
+        """The objects the ``block_size`` perturbation resizes, as ``objects`` gives them; the
+        default: every object in play."""
+        return dict(self.objects(model))
+
     def scene_objects(self) -> tuple[str, ...]:
         """The names of the objects this task's episodes may put on the scene, where it has a
         fixed set (LanguageTable's block set); empty where objects vary (the default)."""

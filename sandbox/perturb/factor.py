@@ -4,7 +4,9 @@ behaves, each at levels 0 (none) to 3 (strong).
 A factor acts at one of three places, each its own small base class:
 
 - ``SceneFactor``: the compiled model's parameters at reset (camera, lights, colours,
-  friction, mass), after the task has placed the episode's objects;
+  textures, sizes, friction, mass), after the task has placed the episode's objects; one that
+  needs something the scene lacks (a distractor, a texture) adds it to the spec before the
+  env compiles it, and only at a level above 0;
 - ``ImageFactor``: every camera image the env returns (observations and rendered frames);
 - ``ActionFactor``: every action on its way to the controller (noise, latency, offset).
 
@@ -19,7 +21,7 @@ from __future__ import annotations
 import hashlib
 from abc import ABC, abstractmethod
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -31,6 +33,9 @@ if TYPE_CHECKING:
     from sandbox.task import Task
 
 LEVELS = (0, 1, 2, 3)
+DERIVED_FIELDS = ("body_invweight0", "dof_invweight0", "body_subtreemass", "dof_M0",
+                  "dof_length", "actuator_acc0", "cam_poscom0", "light_poscom0")
+"""The model's constants ``mj_setConst`` derives from masses, inertias and sizes."""
 STREAM = 0x0D15EA5E   # the perturbations' own seed stream, apart from the task's
 
 
@@ -76,11 +81,14 @@ class Scene:
     """What a scene factor edits: the compiled model and the task's parts in it."""
 
     model: mujoco.MjModel
+    data: mujoco.MjData           # the episode's state as the task placed it
     task: Task
     camera_id: int
     objects: dict[str, np.ndarray]   # the geom ids of each of the task's objects in play
     surface_geoms: np.ndarray     # board and table tops
     floor_materials: np.ndarray   # the floor's material ids
+    meshes: set[int] = field(default_factory=set)     # changed: renderers upload them again
+    textures: set[int] = field(default_factory=set)   # (``Renderer.upload``)
 
 
 class SceneFactor(Factor):
@@ -88,6 +96,10 @@ class SceneFactor(Factor):
     """The model's parameters it may change (``perturber.RESTORED_FIELDS``, ``headlight``)."""
     refresh_constants: bool = False
     """Whether the model's derived constants must follow (``mj_setConst``: masses do)."""
+
+    def edit_spec(self, spec: mujoco.MjSpec, task: Task, level: int) -> None:
+        """Add what the factor needs to the scene before it is compiled (called only at a
+        level above 0; the default adds nothing)."""
 
     @abstractmethod
     def apply(self, scene: Scene, level: int, rng: np.random.Generator) -> dict[str, Any]:

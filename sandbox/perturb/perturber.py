@@ -17,6 +17,7 @@ import numpy as np
 from sandbox.perturb.action import ACTION_FACTORS
 from sandbox.perturb.factor import (
     STREAM,
+    DERIVED_FIELDS,
     ActionFactor,
     Factor,
     ImageFactor,
@@ -26,21 +27,31 @@ from sandbox.perturb.factor import (
     check_levels,
     factor_rng,
 )
+from sandbox.perturb.geometry import SCALED_FIELDS
 from sandbox.perturb.image import IMAGE_FACTORS
+from sandbox.perturb.objects import OBJECT_FACTORS
 from sandbox.perturb.scene import SCENE_FACTORS
 
-FACTORS: dict[str, Factor] = {f.name: f for f in (*SCENE_FACTORS, *IMAGE_FACTORS,
-                                                  *ACTION_FACTORS)}
+FACTORS: dict[str, Factor] = {f.name: f for f in (*SCENE_FACTORS, *OBJECT_FACTORS,
+                                                  *IMAGE_FACTORS, *ACTION_FACTORS)}
 """Every factor by name, in the order they act (scene, image, action)."""
 
 RESTORED_FIELDS = ("cam_pos", "cam_quat", "cam_fovy", "light_pos", "light_dir",
                    "light_diffuse", "light_ambient", "geom_rgba", "mat_rgba", "mat_texrepeat",
-                   "geom_friction", "geom_priority", "body_mass", "body_inertia", "body_invweight0",
-                   "dof_invweight0", "body_subtreemass", "dof_M0", "actuator_acc0",
-                   "cam_poscom0", "light_poscom0")
-"""The model's arrays the scene factors may change, put back before every reset (the last
-seven are the constants ``mj_setConst`` derives from the masses)."""
+                   "tex_data", "geom_friction", "geom_priority", "geom_type", "body_pos",
+                   "body_quat", "body_mass", *SCALED_FIELDS, *DERIVED_FIELDS)
+"""The model's arrays the scene factors may change; those the chosen factors touch are put
+back before every reset."""
 HEADLIGHT_FIELDS = ("ambient", "diffuse", "specular")
+
+
+def edit_spec(levels: Mapping[str, int] | None, task, spec: mujoco.MjSpec) -> None:
+    """Add to ``spec`` (before the env compiles it) what the scene factors above level 0
+    need; nothing at all when every level is 0."""
+    for name, level in check_levels(levels, FACTORS).items():
+        factor = FACTORS[name]
+        if isinstance(factor, SceneFactor):
+            factor.edit_spec(spec, task, level)
 
 
 class Perturber:
@@ -59,10 +70,14 @@ class Perturber:
         self.image_factors = [f for f in chosen if isinstance(f, ImageFactor)]
         self.action_factors = [f for f in chosen if isinstance(f, ActionFactor)]
         self.camera_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, camera)
-        # the parameters scene factors change, kept only where some will (not for every env)
-        self._nominal = ({k: getattr(model, k).copy() for k in RESTORED_FIELDS},
-                         {k: np.array(getattr(model.vis.headlight, k)) for k in HEADLIGHT_FIELDS}
-                         ) if self.scene else ({}, {})
+        # the parameters the chosen scene factors change (none for most envs)
+        touched = {k for f in self.scene for k in f.touches}
+        self._nominal = ({k: getattr(model, k).copy() for k in RESTORED_FIELDS if k in touched},
+                         {k: np.array(getattr(model.vis.headlight, k)) for k in HEADLIGHT_FIELDS
+                          if "headlight" in touched})
+        self.uploads: dict[str, set[int]] = {"meshes": set(), "textures": set()}
+        """The meshes and textures the factors have changed in any episode: the env's
+        renderers upload them again after every reset (restored or drawn anew)."""
         self._unseeded = np.random.default_rng(STREAM)   # seeds for resets without a seed
         self._image_rngs: dict[str, np.random.Generator] = {}
         self._filters: list = []
@@ -84,10 +99,12 @@ class Perturber:
             seed = int(self._unseeded.integers(2**32))
         drawn: dict[str, Any] = {}
         if self.scene:
-            scene = Scene(model, self.task, self.camera_id, dict(self.task.objects(model)),
+            scene = Scene(model, data, self.task, self.camera_id, dict(self.task.objects(model)),
                           self.task.surface_geoms(model), self.task.floor_materials(model))
             for f in self.scene:
                 drawn[f.name] = f.apply(scene, self.levels[f.name], factor_rng(seed, f.name))
+            self.uploads["meshes"] |= scene.meshes
+            self.uploads["textures"] |= scene.textures
             if any(f.refresh_constants for f in self.scene):
                 _refresh_constants(model, data)
             mujoco.mj_forward(model, data)

@@ -1,5 +1,6 @@
 """Perturbation factors that edit the compiled model at reset: the camera's pose and field of
-view, the lights, the board's and the floor's look, the objects' shade, friction and mass.
+view, the lights, the board's colour and texture, the floor's look, the objects' shade,
+friction and mass (their size and the distractors: ``objects``).
 
 Each draws from its own generator (``factor.factor_rng``) after the task has placed the
 episode's objects, so the scene and instruction are those of the unperturbed episode. The
@@ -10,10 +11,12 @@ from __future__ import annotations
 
 from typing import Any
 
+import cv2
 import mujoco
 import numpy as np
 
-from sandbox.perturb.factor import FactorDoc, Scene, SceneFactor, random_unit
+from sandbox.perturb.factor import DERIVED_FIELDS, FactorDoc, Scene, SceneFactor, random_unit
+from sandbox.task import SURFACE_GEOMS
 
 
 def _rotation_quat(axis: np.ndarray, angle_rad: float) -> np.ndarray:
@@ -114,6 +117,62 @@ class SurfaceColor(SceneFactor):
         return {"rgb_shift": shift.round(5).tolist()}
 
 
+class BoardTexture(SceneFactor):
+    name = "board_texture"
+    touches = ("tex_data",)
+    doc = FactorDoc("vision", "the board (LanguageTable) or table top (CLIPort) given a seeded "
+                    "grain of smooth blotches, elongated along a random direction, that darkens "
+                    "its own colour in places (its hue kept; a texture is added to the scene, "
+                    "white where the grain is 0, which renders exactly as without it)",
+                    ("darkened by up to 10%", "up to 25%", "up to 45%"))
+    DEPTH = (0.0, 0.10, 0.25, 0.45)
+    SIZE = 256                          # texels a side
+    TEXTURE = "perturb_board"
+
+    def applies_to(self, task, model, controller) -> str | None:
+        return None if len(task.surface_geoms(model)) else "the scene has no board or table"
+
+    def edit_spec(self, spec: mujoco.MjSpec, task, level: int) -> None:
+        surfaces = [g for g in (spec.geom(n) for n in SURFACE_GEOMS) if g is not None]
+        if not surfaces:
+            return
+        spec.add_texture(name=self.TEXTURE, type=mujoco.mjtTexture.mjTEXTURE_2D,
+                         width=self.SIZE, height=self.SIZE, nchannel=3,
+                         builtin=mujoco.mjtBuiltin.mjBUILTIN_FLAT, rgb1=[1, 1, 1],
+                         rgb2=[1, 1, 1])
+        material = spec.add_material(name=self.TEXTURE)
+        material.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = self.TEXTURE
+        for geom in surfaces:   # the geom's own rgba still sets the colour: it multiplies
+            geom.material = self.TEXTURE
+
+    def apply(self, scene: Scene, level: int, rng: np.random.Generator) -> dict[str, Any]:
+        m = scene.model
+        tex = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_TEXTURE, self.TEXTURE)
+        grain, drawn = _grain(rng, self.SIZE)
+        texels = np.round(255 * (1.0 - self.DEPTH[level] * grain)).astype(np.uint8)
+        adr, n = int(m.tex_adr[tex]), self.SIZE * self.SIZE
+        m.tex_data[adr:adr + 3 * n] = np.repeat(texels.reshape(-1), 3)
+        scene.textures.add(tex)
+        return drawn
+
+
+def _grain(rng: np.random.Generator, size: int) -> tuple[np.ndarray, dict[str, Any]]:
+    """(size, size) values in [0, 1]: a few octaves of smooth noise, stretched along a
+    random direction (as wood or worn paint), with what was drawn."""
+    cells = int(rng.integers(3, 9))
+    stretch = float(rng.uniform(1.0, 4.0))
+    angle = float(rng.uniform(0.0, 180.0))
+    field = np.zeros((size, size))
+    for octave in range(4):
+        n = cells * 2 ** octave
+        coarse = rng.random((max(2, int(n / stretch)), n))
+        field += cv2.resize(coarse, (size, size), interpolation=cv2.INTER_CUBIC) / 2 ** octave
+    turn = cv2.getRotationMatrix2D((size / 2, size / 2), angle, 1.0)
+    field = cv2.warpAffine(field, turn, (size, size), borderMode=cv2.BORDER_REFLECT)
+    field = (field - field.min()) / max(float(np.ptp(field)), 1e-12)
+    return field, {"cells": cells, "stretch": round(stretch, 4), "angle_deg": round(angle, 3)}
+
+
 class FloorTexture(SceneFactor):
     name = "floor_texture"
     touches = ("mat_rgba", "mat_texrepeat")
@@ -185,8 +244,7 @@ class ObjectFriction(SceneFactor):
 class ObjectMass(SceneFactor):
     name = "block_mass"
     refresh_constants = True
-    touches = ("body_mass", "body_inertia", "body_invweight0", "dof_invweight0",
-               "body_subtreemass", "dof_M0", "actuator_acc0", "cam_poscom0", "light_poscom0")
+    touches = ("body_mass", "body_inertia", *DERIVED_FIELDS)
     doc = FactorDoc("physics", "each object's mass (and inertia, alike), scaled "
                     "log-uniformly", ("x1/1.5-1.5", "x1/2.5-2.5", "x1/4-4"))
     FACTOR = (1.0, 1.5, 2.5, 4.0)
@@ -200,5 +258,5 @@ class ObjectMass(SceneFactor):
         return {"scale": dict(zip(scene.objects, scale.round(5).tolist()))}
 
 
-SCENE_FACTORS = (CameraPose(), CameraFov(), Lighting(), SurfaceColor(), FloorTexture(),
-                 ObjectShade(), ObjectFriction(), ObjectMass())
+SCENE_FACTORS = (CameraPose(), CameraFov(), Lighting(), SurfaceColor(), BoardTexture(),
+                 FloorTexture(), ObjectShade(), ObjectFriction(), ObjectMass())

@@ -236,6 +236,10 @@ class PutBlockInBowlTask(Task):
     def objects(self, model: mujoco.MjModel) -> dict[str, np.ndarray]:
         return {n: self._geoms[n] for n in self.active}
 
+    def resizable_objects(self, model: mujoco.MjModel) -> dict[str, np.ndarray]:
+        """The blocks: a bowl keeps its size (``block_size`` is about what is picked)."""
+        return {n: g for n, g in self.objects(model).items() if n.startswith("block")}
+
     def info(self) -> dict[str, Any]:
         if self.layout is None:
             return {"task": self.name}

@@ -103,12 +103,15 @@ CASES = [c for task in TASKS for c in _applicable(task)]
 def test_each_factor_changes_what_it_claims_and_nothing_else(task, name, reference):
     factor = FACTORS[name]
     env = _env(task, {name: 2})
+    env.reset(seed=SEED)
+    params, ref_params = _params(env.unwrapped.model), _unperturbed_params(env)
     frames, states, info = _rollout(env)
-    _, (ref_frames, ref_states, _), ref_params = reference[task]
-    # the same scene and instruction as the unperturbed episode of the seed
-    assert states[0] == ref_states[0]
+    _, (ref_frames, ref_states, _), _ = reference[task]
+    # the same scene and instruction as the unperturbed episode of the seed (a resized
+    # block's centre rises or sinks with its size: the same place, another height)
+    same = _without_heights if name == "block_size" else (lambda state: state)
+    assert same(states[0]) == same(ref_states[0])
     assert info["perturbation"]["levels"] == {name: 2}
-    params = _params(env.unwrapped.model)
     changed = {k for k in params if not np.array_equal(params[k], ref_params[k])}
     if isinstance(factor, SceneFactor):
         assert changed and changed <= set(factor.touches), changed
@@ -127,6 +130,23 @@ def test_each_factor_changes_what_it_claims_and_nothing_else(task, name, referen
         # friction and mass show once the pusher moves an object (CLIPort's suction lifts
         # its blocks: their friction changes nothing in its first pick-and-places)
         assert _pushed(task, env) != _pushed(task, reference[task][0])
+
+
+def _unperturbed_params(env) -> dict[str, np.ndarray]:
+    """The env's model as its reset of ``SEED`` leaves it without the perturbations' draws
+    (a factor may have added to the scene: this env's own model, not the reference's)."""
+    u = env.unwrapped
+    u.perturber.restore(u.model)
+    mujoco.mj_resetData(u.model, u.data)
+    u.task.reset(u.model, u.data, np.random.default_rng(SEED))
+    return _params(u.model)
+
+
+def _without_heights(state: str) -> str:
+    data = json.loads(state)
+    for obj in data.get("state", {}).values():
+        obj["position"] = obj["position"][:2]
+    return json.dumps(data)
 
 
 def _pushed(task: str, env) -> list[str]:
@@ -148,8 +168,9 @@ def _pushed(task: str, env) -> list[str]:
 
 
 def test_the_same_seed_draws_the_same_perturbation_whatever_ran_before_and_in_another_process():
-    levels = {name: 3 for name in ("camera_pose", "lighting", "block_mass", "image_noise",
-                                   "action_noise", "target_offset")}
+    levels = {name: 3 for name in ("camera_pose", "lighting", "board_texture", "block_size",
+                                   "distractors", "block_mass", "image_noise", "action_noise",
+                                   "target_offset")}
     env = _env("lt-block4-b2b", levels)
     first = env.reset(seed=SEED)
     env.reset(seed=SEED + 1)
@@ -246,6 +267,42 @@ def test_the_ood_suite_with_chosen_factors_writes_the_robustness_table_and_plot(
     assert [e["instruction"] for e in perturbed] == [e["instruction"] for e in baseline]
     assert perturbed[0]["perturbation"]["levels"] == {"lighting": 1}
     assert "perturbation" not in baseline[0]
+    _check_merged_reports(tmp_path, out, table)
+
+
+def _sandbox(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "sandbox", *args], capture_output=True,
+                          text=True, env={**os.environ, "PYTHONPATH": str(ROOT)}, timeout=600,
+                          check=False)
+
+
+def _check_merged_reports(tmp_path: Path, out: Path, table: str) -> None:
+    """`sandbox robustness` makes one report of a run and a later run of another factor, with
+    the first run's rows as they were, and refuses runs that do not belong together."""
+    more = tmp_path / "ood-more"
+    run = _sandbox("eval", "--suite", "ood", "--factors", "distractors", "--agent", "oracle",
+                   "--episodes", "2", "--no-video", "--no-progress", "--out", str(more))
+    assert run.returncode == 0, run.stderr[-2000:]
+    run = _sandbox("robustness", str(out), str(more), "--out", str(tmp_path / "all"))
+    assert run.returncode == 0, run.stderr[-2000:]
+    merged = (tmp_path / "all" / "robustness.md").read_text()
+    rows = [r for r in merged.splitlines() if r.startswith("| `")]
+    assert [r.split("`")[1] for r in rows] == ["lighting", "distractors", "target_offset"]
+    assert all(r in table.splitlines() for r in rows if "distractors" not in r)
+    assert (tmp_path / "all" / "robustness.png").stat().st_size > 10_000
+    results = json.loads((more / "results.json").read_text())
+    for change, message in ((("metadata", "agent"), "was run with other settings: agent"),
+                            (("per_episode", 0, "success"), "with other results")):
+        bad = json.loads(json.dumps(results))
+        node = bad
+        for key in change[:-1]:
+            node = node[key]
+        node[change[-1]] = "random" if change[-1] == "agent" else not node[change[-1]]
+        folder = tmp_path / f"bad-{change[-1]}"
+        folder.mkdir()
+        (folder / "results.json").write_text(json.dumps(bad))
+        run = _sandbox("robustness", str(out), str(folder), "--out", str(tmp_path / "x"))
+        assert run.returncode == 2 and message in run.stderr, run.stderr[-2000:]
 
 
 def test_a_perturbed_dataset_records_its_factors_and_keeps_the_base_tasks_episodes(tmp_path):
