@@ -6,6 +6,12 @@ A ``Latents`` holds ``slots`` (N, S, D) float32 over all frames of all episodes,
 a ``spec`` saying what the slots are (``representation``: ``slots`` of a frozen slot model,
 ``agents.slots.encode``, or privileged ``state`` slots, ``agents.state_slots``), saved as one
 safetensors file with JSON metadata.
+
+Compact latents (``compacted``) hold each slot as its values along the first k principal
+directions of a ``CompactMap`` (``spec["compact"]``: the map itself, with its sha256); their file
+stores those values as int8 codes with a scale per direction, and the actions and effector
+positions in float16, so that a training set of thousands of episodes can be committed. They
+load as any latents (the codes decoded to float32 values).
 """
 
 from __future__ import annotations
@@ -20,6 +26,7 @@ import torch
 from safetensors import safe_open
 from safetensors.torch import load_file, save_file
 
+from agents.compact_map import CompactMap, dequantize, quantize
 from sandbox.atomic import atomic_path
 from sandbox.dataset.reader import SandboxDataset
 
@@ -54,14 +61,33 @@ class Latents:
         return int(self.offsets[e + 1] - self.offsets[e])
 
     def save(self, path: str | Path) -> Path:
+        """One safetensors file; compact latents as int8 codes (``compact_map.quantize``)."""
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
         meta = {"instructions": json.dumps(self.instructions), "spec": json.dumps(self.spec)}
+        if "compact" in self.spec:
+            codes, scale = quantize(self.slots)
+            tensors = {"codes": codes.contiguous(), "code_scale": scale,
+                       "actions": self.actions.half().contiguous(),
+                       "effector": self.effector.half().contiguous()}
+        else:
+            tensors = {"slots": self.slots.contiguous(), "actions": self.actions.contiguous(),
+                       "effector": self.effector.contiguous()}
         with atomic_path(path) as tmp:
-            save_file({"slots": self.slots.contiguous(), "offsets": self.offsets,
-                       "actions": self.actions.contiguous(),
-                       "effector": self.effector.contiguous()}, str(tmp), metadata=meta)
+            save_file({**tensors, "offsets": self.offsets}, str(tmp), metadata=meta)
         return path
+
+    def compacted(self, cmap: CompactMap) -> "Latents":
+        """These latents as their values along ``cmap``'s kept directions, the map recorded in
+        the spec (``spec["compact"]``)."""
+        if "compact" in self.spec:
+            raise ValueError("these latents are compact already")
+        if self.slots.shape[-1] != cmap.dim:
+            raise ValueError(f"the map takes slots of {cmap.dim} values, these have "
+                             f"{self.slots.shape[-1]}")
+        return Latents(cmap.encode(self.slots), self.offsets, self.actions, self.effector,
+                       list(self.instructions),
+                       {**self.spec, "slot_dim": cmap.k, "compact": cmap.to_spec()})
 
     @classmethod
     def load(cls, path: str | Path) -> "Latents":
@@ -74,7 +100,8 @@ class Latents:
         if "instructions" not in meta:
             raise ValueError(f"{path} is not a latents file (no instructions in its metadata)")
         t = load_file(str(path))
-        return cls(t["slots"], t["offsets"], t["actions"], t["effector"],
+        slots = dequantize(t["codes"], t["code_scale"]) if "codes" in t else t["slots"]
+        return cls(slots, t["offsets"], t["actions"].float(), t["effector"].float(),
                    json.loads(meta["instructions"]), json.loads(meta.get("spec", "{}")))
 
     @classmethod

@@ -11,6 +11,7 @@ from typing import Any
 import tyro
 
 from agents.cli import (
+    compact_latents,
     encode_latents,
     encode_text,
     eval_plans,
@@ -31,6 +32,7 @@ COMMANDS: dict[str, ModuleType] = {
     "eval-slots": eval_slots,
     "encode-latents": encode_latents,
     "encode-text": encode_text,
+    "compact-latents": compact_latents,
     "train-slotdit": train_slotdit,
     "imagine-latents": imagine_latents,
     "train-idm": train_idm,

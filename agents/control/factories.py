@@ -28,6 +28,7 @@ import torch
 from agents import cliport_state
 from agents.checkpoint import (CheckpointError, framing, image_size, read_config, read_manifest,
                                read_weights, resolve, weights_digest)
+from agents.compact_map import CompactMap
 from agents.control.observers import (CLIPortStateObserver, ImageObserver, ReadoutObserver,
                                       StateObserver)
 from agents.control.gt_slots import GTSlotsAgent
@@ -93,10 +94,12 @@ def encoding(latents: dict[str, Any]) -> str:
 
 def _image_observer(folders, latents: dict[str, Any], seed: int, cfg: ControlConfig,
                     default: str | None = None) -> ImageObserver:
-    """Encodes as ``cfg.encode`` says, else as ``default``, else as the IDM's latents were."""
+    """Encodes as ``cfg.encode`` says, else as ``default``, else as the IDM's latents were;
+    through their compact map where they are compact latents."""
+    compact = CompactMap.from_spec(latents["compact"]) if "compact" in latents else None
     return ImageObserver(_slot_model(folders["slots"]), image_size(folders["slots"]), seed,
                          encode=cfg.encode or default or encoding(latents),
-                         window=cfg.encode_window)
+                         window=cfg.encode_window, compact=compact)
 
 
 def _readout_observer(folders, latents: dict[str, Any], seed: int, cfg: ControlConfig,
@@ -144,8 +147,10 @@ def _observer(folders, latents: dict[str, Any], seed: int, cfg: ControlConfig,
 
 
 def _check_same_latents(a: dict[str, Any], b: dict[str, Any], what: str) -> None:
-    for key in ("representation", "num_slots", "slot_dim", "encoding"):
-        va, vb = ((encoding(a), encoding(b)) if key == "encoding" else (a.get(key), b.get(key)))
+    for key in ("representation", "num_slots", "slot_dim", "encoding", "compact"):
+        va, vb = ((encoding(a), encoding(b)) if key == "encoding" else
+                  (a.get(key, {}).get("sha256"), b.get(key, {}).get("sha256"))
+                  if key == "compact" else (a.get(key), b.get(key)))
         if va != vb:
             raise CheckpointError(f"{what}: the predictor and the IDM were trained on different "
                                   f"latents ({key}: {va!r} vs {vb!r})")

@@ -19,6 +19,7 @@ import torch
 
 from agents import cliport_state
 from agents.readout.model import to_state_slots
+from agents.compact_map import CompactMap
 from agents.slots.encode import ENCODINGS
 from agents.state_slots import state_frame_slots
 
@@ -152,12 +153,17 @@ class ImageObserver:
     - ``window``: the newest ``window`` frames as one clip, afresh at its first and through
       the transition after, as the slot model was trained (window 4: 0.07 of that variance
       from the recurrent slots; the clips' encoder features are computed once a frame).
+
+    With ``compact`` (the ``CompactMap`` of compact latents, ``agents.compact_map``) each frame's
+    slots are returned as their values along the map's kept directions, as the DiT and the IDM
+    were trained on them; the state carried forward stays the slot model's own slots.
     """
 
     needs_image = True
 
     def __init__(self, model, image_size: tuple[int, int] | None, seed: int,
-                 encode: str = "recurrent", window: int = 4) -> None:
+                 encode: str = "recurrent", window: int = 4,
+                 compact: CompactMap | None = None) -> None:
         check_encoding(encode)
         if window < 1:
             raise ValueError(f"the encoding window must be at least 1 frame, got {window}")
@@ -169,6 +175,7 @@ class ImageObserver:
         self.prev: torch.Tensor | None = None
         self.features: list[torch.Tensor] = []      # the window's frames' encoder features
         self.generator = torch.Generator()
+        self.compact = compact
 
     @property
     def encoding(self) -> str:
@@ -196,15 +203,15 @@ class ImageObserver:
         if self.encode != "window":
             prev = None if self.encode == "fresh" else self.prev
             slots, _ = self.model.encode_step(self.frame(obs), prev, generator=self.generator)
-            self.prev = slots
-            return slots[0]
-        self.features = [*self.features, self.model.features(self.frame(obs))][-self.window:]
-        slots = None
-        for feats in self.features:
-            slots, _ = self.model.encode_step(None, slots, generator=self.generator,
-                                              features=feats)
+        else:
+            self.features = [*self.features,
+                             self.model.features(self.frame(obs))][-self.window:]
+            slots = None
+            for feats in self.features:
+                slots, _ = self.model.encode_step(None, slots, generator=self.generator,
+                                                  features=feats)
         self.prev = slots
-        return slots[0]
+        return slots[0] if self.compact is None else self.compact.encode(slots[0])
 
     def snapshot(self) -> tuple[torch.Tensor | None, list[torch.Tensor]]:
         """The state ``observe`` carries forward (the previous slots, the window's features),
