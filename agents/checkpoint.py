@@ -32,6 +32,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, Callable, Iterator
 
 import torch
+from safetensors import safe_open
 from safetensors.torch import load_file, save_file
 
 from sandbox.atomic import atomic_path, write_text_atomic
@@ -44,6 +45,7 @@ if TYPE_CHECKING:
 WEIGHTS = "model.safetensors"
 CONFIG = "config.json"
 TRAIN_STATE = "train_state.pt"
+COMPACT_TRAIN_STATE = "train_state.safetensors"
 MANIFEST = "manifest.json"   # written by `agents ship`
 HASHES = "weights_sha256"    # in the manifest: {weights file name: SHA-256 hex of its bytes}
 SHIP_HINT = "ship the run with `python -m agents ship RUN --dest FOLDER`"
@@ -232,6 +234,35 @@ def init_fact(init: str | Path, meta: dict[str, Any]) -> dict[str, Any]:
 def save_train_state(folder: str | Path, state: dict[str, Any]) -> None:
     with atomic_path(Path(folder) / TRAIN_STATE) as tmp:
         torch.save(state, tmp)
+
+
+def save_compact_train_state(folder: str | Path, models: dict[str, torch.nn.Module],
+                             step: int, wall_s: float) -> Path:
+    """The compact training state: each model's parameters and buffers in float16 (by
+    ``name.``), the step and the wall seconds, in one safetensors file; no optimiser state.
+    A full state of the same run, if there is one, is removed (the compact one is newer)."""
+    tensors = {f"{name}.{k}": (v.half() if v.is_floating_point() else v).detach().cpu()
+               .contiguous() for name, model in models.items()
+               for k, v in model.state_dict().items()}
+    path = Path(folder) / COMPACT_TRAIN_STATE
+    with atomic_path(path) as tmp:
+        save_file(tensors, str(tmp), metadata={"step": str(int(step)),
+                                               "wall_s": repr(float(wall_s)),
+                                               "optimizer": "not kept"})
+    (Path(folder) / TRAIN_STATE).unlink(missing_ok=True)
+    return path
+
+
+def load_compact_train_state(folder: str | Path
+                             ) -> tuple[dict[str, torch.Tensor], dict[str, Any]] | None:
+    """(tensors by ``name.key``, {"step", "wall_s"}) of ``folder``'s compact training state;
+    None without one."""
+    path = Path(folder) / COMPACT_TRAIN_STATE
+    if not path.is_file():
+        return None
+    with safe_open(str(path), "pt") as f:
+        meta = f.metadata() or {}
+    return load_file(str(path)), {"step": int(meta["step"]), "wall_s": float(meta["wall_s"])}
 
 
 def load_train_state(folder: str | Path) -> dict[str, Any] | None:

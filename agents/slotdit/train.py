@@ -25,6 +25,7 @@ the trainer refuses a config that names a term it was not given.
 from __future__ import annotations
 
 import copy
+import math
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any, Sequence
@@ -75,17 +76,48 @@ class TrainConfig(ConfigMixin):
     readout: str = ""
     readout_weight: float = 0.001
     seed: int = 0
+    # The learning rate after warmup: "constant", or "cosine" down to lr x min_lr_ratio at the
+    # run's last step (a schedule over the whole run: its steps cannot change on a resume)
+    lr_schedule: str = "constant"
+    min_lr_ratio: float = 0.1
+    # What a checkpoint keeps to resume from: "full" (float32 weights, EMA and the optimiser's
+    # moments, 16 bytes a parameter) or "compact" (float16 weights and EMA, 4 bytes a
+    # parameter, small enough to commit: the optimiser's moments restart on a resume, with
+    # warmup_steps of re-warmup)
+    train_state: str = "full"
 
     def __post_init__(self) -> None:
         for key in ("idm_weight", "readout_weight"):
             if not getattr(self, key) >= 0:
                 raise ValueError(f"{key} must be >= 0, got {getattr(self, key)}")
+        if self.lr_schedule not in LR_SCHEDULES:
+            raise ValueError(f"lr_schedule must be one of {', '.join(LR_SCHEDULES)}, got "
+                             f"{self.lr_schedule!r}")
+        if self.train_state not in TRAIN_STATES:
+            raise ValueError(f"train_state must be one of {', '.join(TRAIN_STATES)}, got "
+                             f"{self.train_state!r}")
+        if not 0.0 <= self.min_lr_ratio <= 1.0:
+            raise ValueError(f"min_lr_ratio must be in [0, 1], got {self.min_lr_ratio}")
 
 
-def lr_at(t: TrainConfig, step: int) -> float:
+LR_SCHEDULES = ("constant", "cosine")
+TRAIN_STATES = ("full", "compact")
+
+
+def lr_at(t: TrainConfig, step: int, restarted_at: int | None = None) -> float:
+    """The learning rate of ``step``: a linear warmup, then constant or cosine over the rest
+    of the run's ``steps``; after a resume whose optimiser moments restarted at step
+    ``restarted_at``, times a re-warmup over ``warmup_steps``."""
     if step < t.warmup_steps:
         return t.lr * (step + 1) / t.warmup_steps
-    return t.lr
+    lr = t.lr
+    if t.lr_schedule == "cosine":
+        done = min(1.0, (step - t.warmup_steps) / max(1, t.steps - 1 - t.warmup_steps))
+        low = t.lr * t.min_lr_ratio
+        lr = low + (t.lr - low) * 0.5 * (1.0 + math.cos(math.pi * done))
+    if restarted_at is not None and t.warmup_steps:
+        lr *= min(1.0, (step - restarted_at + 1) / t.warmup_steps)
+    return lr
 
 
 def _windows(lat: Latents, window: int) -> np.ndarray:
@@ -194,9 +226,14 @@ def check_resume(out: Path, cfg: DiTConfig, tcfg: TrainConfig, init_fact: Any) -
         return
     meta = ckpt.read_config(out, KIND)
     # fields added since a run began take their defaults
-    theirs = asdict(TrainConfig()) | meta.get("train", {}) | {"steps": tcfg.steps}
+    theirs = asdict(TrainConfig()) | meta.get("train", {})
+    if tcfg.lr_schedule == "constant":         # a constant-rate run may be taken further
+        theirs["steps"] = tcfg.steps
     if meta["config"] != asdict(cfg) or theirs != asdict(tcfg):
-        raise ValueError(f"{out} holds a SlotDiT run with another config; use a new --out")
+        differ = sorted(k for k in theirs if theirs[k] != asdict(tcfg).get(k))
+        raise ValueError(f"{out} holds a SlotDiT run with another config (training fields "
+                         f"that differ: {', '.join(differ) or 'none; the DiT config'}); resume "
+                         f"it with its settings or use a new --out")
     if meta.get("init") != init_fact:
         raise ValueError(f"{out} holds a SlotDiT run started from {meta.get('init')}, not "
                          f"from {init_fact}; use a new --out")
@@ -242,15 +279,23 @@ def networks(cfg: DiTConfig, seed: int, init: str | Path | None, init_depth: int
 
 
 def resume(out: Path, net: SlotDiT, ema: SlotDiT, opt: torch.optim.Optimizer
-           ) -> tuple[int, float]:
-    """Load ``out``'s train state into the networks and optimiser: (step, wall seconds)."""
+           ) -> tuple[int, float, bool]:
+    """Load ``out``'s train state into the networks and optimiser: (step, wall seconds,
+    whether the optimiser's moments were kept: not in a compact state)."""
+    compact = ckpt.load_compact_train_state(out)
+    if compact is not None:
+        tensors, meta = compact
+        for prefix, model in (("net.", net), ("ema.", ema)):
+            model.load_state_dict({k[len(prefix):]: v.float() for k, v in tensors.items()
+                                   if k.startswith(prefix)})
+        return int(meta["step"]), float(meta["wall_s"]), False
     state = ckpt.load_train_state(out)
     if state is None:
-        return 0, 0.0
+        return 0, 0.0, True
     net.load_state_dict(state["net"])
     ema.load_state_dict(state["ema"])
     opt.load_state_dict(state["optimizer"])
-    return int(state["step"]), float(state["wall_s"])
+    return int(state["step"]), float(state["wall_s"]), True
 
 
 def read_init(init: str | Path | None, cfg: DiTConfig, spec: dict[str, Any]
@@ -274,6 +319,17 @@ def _init_depth(init: str | Path, cfg: DiTConfig) -> int:
     return depth
 
 
+def save_state(out: Path, tcfg: TrainConfig, net: SlotDiT, ema: SlotDiT,
+               opt: torch.optim.Optimizer, step: int, wall: float) -> None:
+    """The state a run resumes from, as ``tcfg.train_state`` says (``resume`` reads both)."""
+    if tcfg.train_state == "compact":
+        ckpt.save_compact_train_state(out, {"net": net, "ema": ema}, step, wall)
+    else:
+        ckpt.save_train_state(out, {"net": net.state_dict(), "ema": ema.state_dict(),
+                                    "optimizer": opt.state_dict(), "step": step,
+                                    "wall_s": wall})
+
+
 @dataclass
 class Stepper:
     """One optimiser step on a batch of windows drawn for ``step`` (seeded by the step, so a
@@ -291,6 +347,7 @@ class Stepper:
     tcfg: TrainConfig
     auxiliary: tuple[AuxiliaryLoss, ...]
     dev: torch.device
+    restarted_at: int | None = None      # the step the optimiser's moments restarted at
 
     def __call__(self, step: int) -> dict[str, float]:
         tcfg, train, dev = self.tcfg, self.train, self.dev
@@ -303,7 +360,7 @@ class Stepper:
         tok, mask = tok.to(dev), mask.to(dev)
         null = torch.from_numpy(rng.random(tcfg.batch_size) < tcfg.text_dropout).to(dev)
         gen = torch.Generator().manual_seed(tcfg.seed * 1_000_003 + step)
-        lr = lr_at(tcfg, step)
+        lr = lr_at(tcfg, step, self.restarted_at)
         for g in self.opt.param_groups:
             g["lr"] = lr
         loss, x0_pred, k = self.diffusion.loss_terms(self.net, x0, tok, mask, null, gen)
@@ -373,7 +430,7 @@ def train_slotdit(latents: str | Path | list[str | Path], out: str | Path, cfg: 
     for term in auxiliary:
         term.bind(lat.spec, int(lat.actions.shape[1]), norm, diffusion, dev)
     opt = torch.optim.AdamW(net.parameters(), lr=tcfg.lr, weight_decay=0.0)
-    step, wall = resume(out, net, ema, opt)
+    step, wall, kept = resume(out, net, ema, opt)
     slot_model = (load_model(slot_checkpoint) if slot_checkpoint is not None
                   and lat.spec.get("representation") == "slots" else None)
     facts = {"latents_file": ", ".join(str(f) for f in files),
@@ -386,7 +443,8 @@ def train_slotdit(latents: str | Path | list[str | Path], out: str | Path, cfg: 
                          text, norm, lat.spec)
     horizons = [f"{m}_{h}" for h in HORIZONS for m in ("mse", "n")]
     train_step = Stepper(net, ema, opt, diffusion, norm, cache, train, windows,
-                         torch.arange(cfg.window), tcfg, tuple(auxiliary), dev)
+                         torch.arange(cfg.window), tcfg, tuple(auxiliary), dev,
+                         None if kept else step)
 
     def do_validate(step: int) -> dict[str, Any]:
         ema.eval()
@@ -397,8 +455,7 @@ def train_slotdit(latents: str | Path | list[str | Path], out: str | Path, cfg: 
     def checkpoint(step: int, wall: float, last: dict[str, Any]) -> None:
         save_predictor(out, ema, dcfg, text, norm, lat.spec, **facts, steps=step,
                        wall_s=round(wall, 1), last_validation=last)
-        ckpt.save_train_state(out, {"net": net.state_dict(), "ema": ema.state_dict(),
-                                    "optimizer": opt.state_dict(), "step": step, "wall_s": wall})
+        save_state(out, tcfg, net, ema, opt, step, wall)
 
     net.train()
     return run_loop(out, "train-slotdit",
