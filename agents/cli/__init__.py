@@ -11,12 +11,14 @@ from typing import Any
 import tyro
 
 from agents.cli import (
+    burst,
     compact_latents,
     encode_latents,
     encode_text,
     eval_plans,
     eval_slots,
     imagine_latents,
+    import_burst,
     plot_curves,
     plot_success,
     ship,
@@ -38,6 +40,8 @@ COMMANDS: dict[str, ModuleType] = {
     "train-idm": train_idm,
     "train-readout": train_readout,
     "eval-plans": eval_plans,
+    "burst": burst,
+    "import-burst": import_burst,
     "ship": ship,
     "plot-curves": plot_curves,
     "plot-success": plot_success,

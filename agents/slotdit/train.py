@@ -28,7 +28,7 @@ import copy
 import math
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 import torch
@@ -120,7 +120,7 @@ def lr_at(t: TrainConfig, step: int, restarted_at: int | None = None) -> float:
     return lr
 
 
-def _windows(lat: Latents, window: int) -> np.ndarray:
+def training_windows(lat: Latents, window: int) -> np.ndarray:
     rows = [(e, s) for e in range(lat.num_episodes)
             for s in range(0, lat.length(e) - window + 1)]
     if not rows:
@@ -348,6 +348,8 @@ class Stepper:
     auxiliary: tuple[AuxiliaryLoss, ...]
     dev: torch.device
     restarted_at: int | None = None      # the step the optimiser's moments restarted at
+    lr_of: Callable[[int], float] | None = None   # the rate of a step (default: ``lr_at``)
+    bf16: bool = False                   # the forward pass under bfloat16 autocast
 
     def __call__(self, step: int) -> dict[str, float]:
         tcfg, train, dev = self.tcfg, self.train, self.dev
@@ -360,10 +362,12 @@ class Stepper:
         tok, mask = tok.to(dev), mask.to(dev)
         null = torch.from_numpy(rng.random(tcfg.batch_size) < tcfg.text_dropout).to(dev)
         gen = torch.Generator().manual_seed(tcfg.seed * 1_000_003 + step)
-        lr = lr_at(tcfg, step, self.restarted_at)
+        lr = lr_at(tcfg, step, self.restarted_at) if self.lr_of is None else self.lr_of(step)
         for g in self.opt.param_groups:
             g["lr"] = lr
-        loss, x0_pred, k = self.diffusion.loss_terms(self.net, x0, tok, mask, null, gen)
+        with torch.autocast(dev.type, dtype=torch.bfloat16, enabled=self.bf16):
+            loss, x0_pred, k = self.diffusion.loss_terms(self.net, x0, tok, mask, null, gen)
+        loss, x0_pred = loss.float(), x0_pred.float()
         total, logs = loss, {}
         if self.auxiliary:             # the action between frames a and a + 1 is row a's
             batch = TrainingBatch(x0_pred, x0, k, train.actions[frames[:, :-1]].to(dev))
@@ -421,7 +425,7 @@ def train_slotdit(latents: str | Path | list[str | Path], out: str | Path, cfg: 
     train, val, n_val = train_and_validation(lat, val_latents, tcfg)
     # the longest validation episodes, so that the long horizons have samples
     val_eps = sorted(sorted(range(val.num_episodes), key=val.length)[-n_val:])
-    windows = _windows(train, cfg.window)
+    windows = training_windows(train, cfg.window)
     norm = latent_map(init_meta, tcfg, train.slots).to(dev)
     cache = TextCache(text, train.instructions + val.instructions)
     net, ema = networks(cfg, tcfg.seed, init, init_depth, dev)

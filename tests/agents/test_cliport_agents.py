@@ -84,7 +84,7 @@ def test_strided_latents_keep_every_kth_frame_and_the_last(cliport_dataset):
 
 
 def test_rest_frames_repeat_the_settled_scene_so_every_episode_gives_windows(cliport_dataset):
-    from agents.slotdit.train import _windows
+    from agents.slotdit.train import training_windows
 
     sub = state_slots(cliport_dataset, progress=False).strided(6)
     rest = sub.rested(9)
@@ -95,7 +95,7 @@ def test_rest_frames_repeat_the_settled_scene_so_every_episode_gives_windows(cli
         assert torch.equal(mine[len(theirs):], theirs[-1:].expand(9, -1, -1))
         assert torch.equal(rest.actions[rest.episode(e)][-1], sub.actions[sub.episode(e)][-1])
     # a window of 10 now starts at every strided frame, the last pick-and-place's too
-    assert len(_windows(rest, 10)) == len(sub.slots)
+    assert len(training_windows(rest, 10)) == len(sub.slots)
     with pytest.raises(ValueError, match="at least 0"):
         sub.rested(-1)
 
