@@ -37,6 +37,10 @@ class SlotConfig(ConfigMixin):
     iters: int = 1
     transition_heads: int = 4
     transition_mlp: int = 256
+    # Invariant Slot Attention (Biza et al. 2023): every slot carries a frame, its position and
+    # scale (the last 4 of its ``slot_dim`` values); keys, values and the broadcast decoder see
+    # the grid relative to that frame, the encoder no absolute position embedding
+    reference_frames: bool = False
     # -- decoder: stage A (slot -> features + alpha on the encoder grid) -------------------------
     decoder_hidden: int = 128
     decoder_layers: int = 3
@@ -86,6 +90,8 @@ class SlotConfig(ConfigMixin):
         if self.decoder_pos not in ("learned", "coords", "relative"):
             raise ValueError(f"unknown decoder_pos {self.decoder_pos!r}; valid: learned, "
                              f"coords, relative")
+        if self.reference_frames:
+            self._check_reference_frames()
         if self.slot_init not in ("shared", "per-slot"):
             raise ValueError(f"unknown slot_init {self.slot_init!r}; valid: shared, per-slot")
         if self.fixed_order_steps and self.slot_init != "per-slot":
@@ -96,6 +102,18 @@ class SlotConfig(ConfigMixin):
         if self.warmup_order == "centre" and self.decoder_pos != "relative":
             raise ValueError("warmup_order='centre' needs decoder_pos='relative' (its slots' "
                              "centres are what the objects are matched to)")
+
+    def _check_reference_frames(self) -> None:
+        if self.decoder_pos != "relative":
+            raise ValueError(f"reference_frames decodes every slot on the grid relative to its "
+                             f"own frame: it needs decoder_pos='relative', got "
+                             f"{self.decoder_pos!r} (an absolute position table or coordinates "
+                             f"would undo the invariance)")
+        app = self.slot_dim - 4
+        if app < 1 or app % self.transition_heads:
+            raise ValueError(f"reference_frames keeps the last 4 of slot_dim for the frame: the "
+                             f"appearance, slot_dim - 4 = {app}, must be positive and divisible "
+                             f"by transition_heads ({self.transition_heads})")
 
     @property
     def method(self) -> str:
@@ -126,6 +144,11 @@ PRESETS: dict[str, SlotConfig] = {
                               mask_supervision=True, slot_init="per-slot",
                               fixed_order_steps=1000, warmup_order="centre",
                               decoder_pos="relative", centre_loss_weight=10.0),
+    # ``cpu`` with slot-centric reference frames (Invariant Slot Attention): slots are
+    # [appearance (60), position (y, x), scale (y, x)], the frame in grid units ([-1, 1])
+    "cpu-isa": SlotConfig(preset="cpu-isa", crop=LT_CROP, mask_supervision=True,
+                          slot_init="per-slot", fixed_order_steps=1000, decoder_pos="relative",
+                          centre_loss_weight=10.0, reference_frames=True),
     "cpu-unsupervised": SlotConfig(preset="cpu-unsupervised", crop=LT_CROP,
                                    mask_supervision=False),
     "paper": SlotConfig(

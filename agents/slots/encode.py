@@ -4,6 +4,12 @@
 or each frame afresh from the initial slots (``"fresh"``, which does not drift over long
 closed-loop episodes; the agent's observer encodes the same way,
 ``agents.control.observers.ImageObserver``), from a seeded initial sample per episode.
+
+A model with slot-centric reference frames (``SlotConfig.reference_frames``) gives slots
+``[appearance (slot_dim - 4), position (y, x), scale (y, x)]``: the last 4 values are the
+slot's frame as Slot Attention computed it, unscaled, in grid units (-1 to 1 across the encoder
+grid, so the image; scales in [MIN_SCALE, MAX_SCALE] of ``agents.slots.model``); the spec then
+says so in ``slot_frame``. Any normalisation is the predictor's (``agents.slotdit``).
 """
 
 from __future__ import annotations
@@ -21,6 +27,8 @@ from sandbox.dataset.reader import SandboxDataset
 
 # How a frame's slots are found: from the previous frame's through the transition, or afresh.
 ENCODINGS = ("recurrent", "fresh")
+# What the last 4 values of a slot are, with reference frames (in the latents' spec).
+SLOT_FRAME = "position (y, x), scale (y, x)"
 
 
 @torch.no_grad()
@@ -54,6 +62,8 @@ def encode_slots(model, root: str | Path, checkpoint: str = "", seed: int = 0,
     spec = {"representation": "slots", "source": str(root), "slot_checkpoint": str(checkpoint),
             "num_slots": model.cfg.num_slots, "slot_dim": model.cfg.slot_dim,
             "method": model.cfg.method, "seed": seed, "encoding": encoding}
+    if model.cfg.reference_frames:
+        spec["slot_frame"] = SLOT_FRAME
     return Latents.from_episodes(slots, actions, effector, clips.instructions, spec)
 
 

@@ -8,6 +8,14 @@ an alpha logit per encoder location (masks = softmax over slots, features summed
 image decoder from the summed feature map to pixels. Loss: image MSE (+ feature MSE to frozen
 encoder features) (+ the mask-supervision term of ``mask_loss``), averaged over the clip.
 
+With ``reference_frames`` (Invariant Slot Attention, Biza et al., ICML 2023, translation and
+scale) every slot is ``[appearance, position (y, x), scale (y, x)]``: its frame, the
+attention-weighted mean and standard deviation of the encoder grid in grid units ([-1, 1] across
+the grid), recomputed in every iteration and carried from frame to frame (the transition
+predicts the appearance only). Keys, values and the broadcast decoder see every location in each
+slot's frame, ``(g - p) / s``, and the CNN encoder has no absolute position embedding, so the
+appearance of an object that moves is the same vector.
+
 ``encode`` runs a clip; ``encode_step`` runs one frame from the previous frame's slots, for
 closed-loop control, and gives the same slots as ``encode`` for the same initial noise.
 Frames enter as uint8 (..., 3, H, W) camera frames of any size; ``preprocess`` crops and resizes.
@@ -53,7 +61,7 @@ def preprocess_labels(cfg: SlotConfig, labels: torch.Tensor) -> torch.Tensor:
     return x.to(torch.uint8)
 
 
-# -- encoders ---------------------------------------------------------------------------------
+# -- grids and slot-centric reference frames --------------------------------------------------
 def grid_coords(h: int, w: int) -> torch.Tensor:
     """(h*w, 4) soft-position inputs [y, x, 1 - y, 1 - x] on cell centres."""
     ys = (torch.arange(h) + 0.5) / h
@@ -63,8 +71,40 @@ def grid_coords(h: int, w: int) -> torch.Tensor:
     return torch.cat([g, 1 - g], -1)
 
 
+FRAME_DIMS = 4          # a slot's last values with reference frames: position (y, x), scale (y, x)
+INIT_SCALE = 0.1        # a first frame's slots start at the grid's centre with this scale
+MIN_SCALE, MAX_SCALE = 0.02, 2.0   # grid units; a cell of the cpu grid is 0.05-0.0625 wide
+
+
+def frame_grid(h: int, w: int) -> torch.Tensor:
+    """(h*w, 2) cell centres [y, x] in grid units: -1 to 1 across the encoder grid."""
+    return grid_coords(h, w)[:, :2] * 2 - 1
+
+
+def relative_grid(grid: torch.Tensor, frames: torch.Tensor) -> torch.Tensor:
+    """(L, 2) grid and (..., S, 4) frames [position, scale] -> (..., S, L, 2): every location
+    in each slot's frame, ``(g - p) / s``."""
+    return (grid - frames[..., None, :2]) / frames[..., None, 2:]
+
+
+def attention_frames(weights: torch.Tensor, grid: torch.Tensor, eps: float = 1e-8
+                     ) -> torch.Tensor:
+    """(N, S, L) attention normalised over locations -> (N, S, 4) frames: the weighted mean of
+    the (L, 2) grid and its weighted standard deviation per axis in [MIN_SCALE, MAX_SCALE]."""
+    pos = weights @ grid
+    var = torch.einsum("nsl,nsld->nsd", weights, (grid - pos[..., None, :]) ** 2)
+    return torch.cat([pos, (var + eps).sqrt().clamp(MIN_SCALE, MAX_SCALE)], -1)
+
+
+def split_frames(slots: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """(..., D) slots with reference frames -> appearance (..., D - 4), frames (..., 4)."""
+    return slots[..., :-FRAME_DIMS], slots[..., -FRAME_DIMS:]
+
+
+# -- encoders ---------------------------------------------------------------------------------
 class CNNEncoder(nn.Module):
-    """Conv 5x5 stack (ReLU) + soft position embedding; trained with the model."""
+    """Conv 5x5 stack (ReLU) + soft position embedding (none with ``reference_frames``: the
+    features stay translation-equivariant); trained with the model."""
 
     def __init__(self, cfg: SlotConfig) -> None:
         super().__init__()
@@ -78,12 +118,14 @@ class CNNEncoder(nn.Module):
         stride = math.prod(cfg.cnn_strides)
         self.grid = (cfg.image_size[0] // stride, cfg.image_size[1] // stride)
         self.register_buffer("coords", grid_coords(*self.grid), persistent=False)
-        self.pos = nn.Linear(4, cfg.feature_dim)
+        self.pos = None if cfg.reference_frames else nn.Linear(4, cfg.feature_dim)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         f = self.net((x - 0.5) / 0.5)                                   # (N, C, h, w)
         if tuple(f.shape[-2:]) != self.grid:
             raise ValueError(f"encoder grid {tuple(f.shape[-2:])} != expected {self.grid}")
+        if self.pos is None:
+            return f.flatten(2).transpose(1, 2)
         return f.flatten(2).transpose(1, 2) + self.pos(self.coords)     # (N, h*w, C)
 
 
@@ -155,20 +197,67 @@ class SlotAttention(nn.Module):
             w = attn + self.eps
             w = w / w.sum(dim=-1, keepdim=True)
             updates = torch.einsum("nsl,nld->nsd", w, v)
-            n, s, d = slots.shape
-            slots = self.gru(updates.reshape(n * s, d), prev.reshape(n * s, d)).reshape(n, s, d)
-            slots = slots + self.mlp(self.norm_mlp(slots))
+            slots = self.update(prev, updates)
         return slots, attns
+
+    def update(self, slots: torch.Tensor, updates: torch.Tensor) -> torch.Tensor:
+        """The recurrent step: GRU from (N, S, D) slots with the updates, residual MLP."""
+        n, s, d = slots.shape
+        slots = self.gru(updates.reshape(n * s, d), slots.reshape(n * s, d)).reshape(n, s, d)
+        return slots + self.mlp(self.norm_mlp(slots))
+
+
+class InvariantSlotAttention(SlotAttention):
+    """Slot Attention with slot-centric reference frames (Invariant Slot Attention, translation
+    and scale): slots (N, S, D + 4) are [appearance, position, scale]. Each iteration's keys and
+    values are ``f(K(x) + g(rel))`` and ``f(V(x) + g(rel))``, with ``rel`` the grid in each
+    slot's frame, ``g`` linear and ``f`` a pre-norm MLP shared by both; the frames are then
+    recomputed from the attention. A last attention round after the updates gives the final
+    slots' frames, so there are ``iters + 1`` attention maps. ``dim`` is the appearance's."""
+
+    def __init__(self, dim: int, mlp_hidden: int, grid: tuple[int, int], eps: float = 1e-8
+                 ) -> None:
+        super().__init__(dim, mlp_hidden, eps)
+        self.register_buffer("grid", frame_grid(*grid), persistent=False)
+        self.grid_proj = nn.Linear(2, dim)
+        self.grid_mlp = nn.Sequential(nn.LayerNorm(dim, eps=1e-3), nn.Linear(dim, dim),
+                                      nn.ReLU(), nn.Linear(dim, dim))
+
+    def forward(self, x: torch.Tensor, slots: torch.Tensor, iters: int
+                ) -> tuple[torch.Tensor, list[torch.Tensor]]:
+        """x (N, L, D), slots (N, S, D + 4) -> slots and, per attention round, the attention
+        (N, S, L) normalised over slots."""
+        x = self.norm_in(x)
+        k_in, v_in = self.k(x)[:, None], self.v(x)[:, None]            # (N, 1, L, D)
+        appearance, frames = split_frames(slots)
+        attns: list[torch.Tensor] = []
+        for i in range(iters + 1):
+            rel = self.grid_proj(relative_grid(self.grid, frames))      # (N, S, L, D)
+            q = self.q(self.norm_slots(appearance))
+            logits = torch.einsum("nsd,nsld->nsl", q, self.grid_mlp(k_in + rel))
+            attn = (logits / math.sqrt(self.dim)).softmax(dim=1)
+            attns.append(attn)
+            w = attn + self.eps
+            w = w / w.sum(dim=-1, keepdim=True)
+            frames = attention_frames(w, self.grid)
+            if i == iters:
+                break
+            updates = torch.einsum("nsl,nsld->nsd", w, self.grid_mlp(v_in + rel))
+            appearance = self.update(appearance, updates)
+        return torch.cat([appearance, frames], -1), attns
 
 
 class LearnedRandomInit(nn.Module):
     """First-frame slots ``mu + sigma * noise``; mu and sigma are learned, sigma is used directly
     (SlotDiT's ``LearnedRandom``). ``mu`` is shared by all slots, or with ``per_slot`` one per
-    slot (learned queries, N(0, 0.25) init, sigma starting at 0.1 of SlotDiT's range)."""
+    slot (learned queries, N(0, 0.25) init, sigma starting at 0.1 of SlotDiT's range). With
+    ``frames`` each slot gets the frame [0, 0, INIT_SCALE, INIT_SCALE] appended (the grid's
+    centre, as the paper's zero position init)."""
 
-    def __init__(self, num_slots: int, dim: int, per_slot: bool = False) -> None:
+    def __init__(self, num_slots: int, dim: int, per_slot: bool = False,
+                 frames: bool = False) -> None:
         super().__init__()
-        self.num_slots = num_slots
+        self.num_slots, self.frames = num_slots, frames
         bound = math.sqrt(6.0 / (1 + dim))
         if per_slot:
             self.mu = nn.Parameter(0.5 * torch.randn(1, num_slots, dim))
@@ -181,21 +270,34 @@ class LearnedRandomInit(nn.Module):
         # drawn on the CPU (the generator's device), so any device draws the same slots
         noise = torch.randn(batch, self.num_slots, self.mu.shape[-1],
                             generator=generator).to(self.mu)
-        return self.mu + self.sigma * noise
+        slots = self.mu + self.sigma * noise
+        if not self.frames:
+            return slots
+        start = slots.new_tensor([0.0, 0.0, INIT_SCALE, INIT_SCALE])
+        return torch.cat([slots, start.expand(*slots.shape[:-1], FRAME_DIMS)], -1)
 
 
 class Transition(nn.Module):
     """Post-norm Transformer block over a frame's slots (no positional encoding, bias-free
-    attention): ``y = LN(s + MHSA(s))``, ``s' = LN(y + MLP(y))``."""
+    attention): ``y = LN(s + MHSA(s))``, ``s' = LN(y + MLP(y))``. With ``frames`` it predicts
+    the appearance alone and the slots keep their frames, which the next frame's Slot
+    Attention starts from (and recomputes)."""
 
-    def __init__(self, dim: int, heads: int, mlp: int) -> None:
+    def __init__(self, dim: int, heads: int, mlp: int, frames: bool = False) -> None:
         super().__init__()
+        self.frames = frames
         self.attn = nn.MultiheadAttention(dim, heads, bias=False, batch_first=True)
         self.norm1 = nn.LayerNorm(dim, eps=1e-6)
         self.norm2 = nn.LayerNorm(dim, eps=1e-6)
         self.mlp = nn.Sequential(nn.Linear(dim, mlp), nn.ReLU(), nn.Linear(mlp, dim))
 
     def forward(self, slots: torch.Tensor) -> torch.Tensor:
+        if self.frames:
+            appearance, frames = split_frames(slots)
+            return torch.cat([self.block(appearance), frames], -1)
+        return self.block(slots)
+
+    def block(self, slots: torch.Tensor) -> torch.Tensor:
         y = self.norm1(slots + self.attn(slots, slots, slots, need_weights=False)[0])
         return self.norm2(y + self.mlp(y))
 
@@ -205,13 +307,19 @@ class BroadcastDecoder(nn.Module):
     """Stage A: every slot broadcast to every encoder location (+ a learned position table, or
     a linear embedding of the location's coordinates),
     an MLP to ``feature_dim`` features and one alpha logit. Without the initial LayerNorm the
-    first layer is applied to slot and position separately and summed (the same function)."""
+    first layer is applied to slot and position separately and summed (the same function).
+    With ``reference_frames`` the slot's appearance is broadcast and the position is a linear
+    embedding of the grid in the slot's own frame, ``(g - p) / s``."""
 
     def __init__(self, cfg: SlotConfig, grid: tuple[int, int]) -> None:
         super().__init__()
-        d, h = cfg.slot_dim, cfg.decoder_hidden
+        self.frames = cfg.reference_frames
+        d, h = cfg.slot_dim - FRAME_DIMS * self.frames, cfg.decoder_hidden
         self.pos_kind = cfg.decoder_pos
-        if cfg.decoder_pos == "learned":
+        if self.frames:    # a relative decoder whose centre and scale are the slot's frame
+            self.register_buffer("coords", frame_grid(*grid), persistent=False)
+            self.pos_proj = nn.Linear(2, d)
+        elif cfg.decoder_pos == "learned":
             self.pos = nn.Parameter(torch.randn(1, 1, grid[0] * grid[1], d) / math.sqrt(d))
         elif cfg.decoder_pos == "coords":  # a soft position embedding, smooth in space
             self.register_buffer("coords", grid_coords(*grid), persistent=False)
@@ -229,13 +337,19 @@ class BroadcastDecoder(nn.Module):
         self.rest = nn.Sequential(*rest)
 
     def centres(self, slots: torch.Tensor) -> torch.Tensor:
-        """(..., S, D) slots -> (..., S, 2) centres (y, x as fractions of the image)."""
+        """(..., S, D) slots -> (..., S, 2) centres (y, x as fractions of the image): read out
+        of each slot, or with reference frames the slot's position."""
+        if self.frames:
+            return (split_frames(slots)[1][..., :2] + 1) / 2
         return torch.sigmoid(self.centre(slots))
 
     def position(self, slots: torch.Tensor) -> torch.Tensor:
         """The position embedding added to each broadcast slot: (1, 1, L, D) for a table or
         coordinates; (N, S, L, D) for ``relative``, an embedding of [dy, dx, dy^2, dx^2] from
-        each slot's centre to every location, so a mask is a function of the offset."""
+        each slot's centre to every location, so a mask is a function of the offset; (N, S, L, D)
+        with reference frames, an embedding of the grid in each slot's frame."""
+        if self.frames:
+            return self.pos_proj(relative_grid(self.coords, split_frames(slots)[1]))
         if self.pos_kind == "learned":
             return self.pos
         if self.pos_kind == "coords":
@@ -246,6 +360,8 @@ class BroadcastDecoder(nn.Module):
     def forward(self, slots: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """slots (N, S, D) -> features (N, L, C) summed over slots, masks (N, S, L)."""
         pos = self.position(slots)
+        if self.frames:
+            slots = split_frames(slots)[0]
         if self.norm is not None:
             h = self.first(self.norm(slots[:, :, None] + pos))
         else:
@@ -334,11 +450,13 @@ class SlotModel(nn.Module):
         self.cfg = cfg
         self.encoder = CNNEncoder(cfg) if cfg.encoder == "cnn" else DINOv2Encoder(cfg, dinov2)
         self.grid = self.encoder.grid
-        c, d = cfg.feature_dim, cfg.slot_dim
+        frames = cfg.reference_frames
+        c, d = cfg.feature_dim, cfg.slot_dim - FRAME_DIMS * frames     # d: Slot Attention's width
         self.project = nn.Sequential(nn.LayerNorm(c), nn.Linear(c, c), nn.ReLU(), nn.Linear(c, d))
-        self.init = LearnedRandomInit(cfg.num_slots, d, cfg.slot_init == "per-slot")
-        self.slot_attention = SlotAttention(d, cfg.slot_mlp_hidden)
-        self.transition = Transition(d, cfg.transition_heads, cfg.transition_mlp)
+        self.init = LearnedRandomInit(cfg.num_slots, d, cfg.slot_init == "per-slot", frames)
+        self.slot_attention = (InvariantSlotAttention(d, cfg.slot_mlp_hidden, self.grid)
+                               if frames else SlotAttention(d, cfg.slot_mlp_hidden))
+        self.transition = Transition(d, cfg.transition_heads, cfg.transition_mlp, frames)
         self.decoder = BroadcastDecoder(cfg, self.grid)
         self.image_decoder = ImageDecoder(cfg, self.grid)
         self._init_weights()
