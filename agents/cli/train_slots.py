@@ -24,7 +24,7 @@ class Args(Training, Progress, OnDevice):
     val_data: str | None = None
     """validation dataset (default: hold out 10% of --data)"""
     preset: str = "cpu"
-    """cpu, cpu-wide, cpu-cliport, cpu-unsupervised, paper, paper-cliport"""
+    """cpu, cpu-wide, cpu-cliport, cpu-isa, cpu-unsupervised, paper, paper-cliport"""
     out: str
     """run folder: checkpoint, logs, pictures"""
     steps: int | None = None

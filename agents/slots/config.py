@@ -6,6 +6,8 @@
 whose feature map is learned (no feature target that could collapse), and ground-truth mask
 supervision during training, because unsupervised slots do not bind in hours on a CPU. Results of
 a model trained with ``mask_supervision`` are "mask-supervised slots", never the paper's module.
+``cpu-isa`` is ``cpu`` with slot-centric reference frames (``reference_frames``, Invariant Slot
+Attention; docs/invariant-slots.md); no checkpoint of it is shipped.
 """
 
 from __future__ import annotations
