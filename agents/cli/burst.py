@@ -17,9 +17,9 @@ from pathlib import Path
 import torch
 
 from agents import device as devices
-from agents.checkpoint import CheckpointError
+from agents.checkpoint import CheckpointError, file_sha256
 from agents.cli.common import OnDevice, prepare
-from agents.cli.compact_latents import MANIFEST, file_digest
+from agents.cli.compact_latents import MANIFEST
 from agents.control.plan_quality import score_plans
 from agents.idm.train import load_idm
 from agents.latents import Latents
@@ -83,7 +83,7 @@ def _cache(folder: Path) -> tuple[Latents, Latents, dict]:
     if "val" not in manifest["files"]:
         raise ValueError(f"the cache {folder} has no validation latents to score plans on")
     for name, entry in manifest["files"].items():
-        if file_digest(folder / entry["file"]) != entry["sha256"]:
+        if file_sha256(folder / entry["file"]) != entry["sha256"]:
             raise ValueError(f"{folder / entry['file']} is not the file its manifest lists "
                              f"(sha256 differs)")
     return (Latents.load(folder / manifest["files"]["train"]["file"]),

@@ -9,13 +9,13 @@ latents."""
 
 from __future__ import annotations
 
-import hashlib
 import json
 import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from agents.checkpoint import file_sha256
 from agents.cli.common import Threads, prepare
 from agents.compact_map import CompactMap
 from agents.latents import Latents
@@ -39,16 +39,8 @@ class Args(Threads):
     """the cache's folder (must not hold a cache yet)"""
 
 
-def file_digest(path: str | Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
-
-
 def _entry(path: Path, lat: Latents) -> dict:
-    return {"file": path.name, "sha256": file_digest(path), "bytes": path.stat().st_size,
+    return {"file": path.name, "sha256": file_sha256(path), "bytes": path.stat().st_size,
             "episodes": lat.num_episodes, "frames": int(lat.slots.shape[0])}
 
 
@@ -69,7 +61,7 @@ def write_cache(latents: list[str], val_latents: list[str], k: int, out: Path,
     manifest = {"k": cmap.k, "slot_dim": cmap.dim, "slots": int(train.slots.shape[1]),
                 "explained_total": round(float(cmap.explained.sum()), 6),
                 "map_sha256": cmap.to_spec()["sha256"],
-                "sources": {str(f): file_digest(f) for f in [*latents, *val_latents]},
+                "sources": {str(f): file_sha256(f) for f in [*latents, *val_latents]},
                 "command": command, "date": time.strftime("%Y-%m-%d"), "files": {}}
     for name, lat in files.items():
         path = lat.save(out / f"{name}.safetensors")
