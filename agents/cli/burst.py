@@ -106,7 +106,7 @@ def run_burst(args: Args, dev: torch.device) -> dict:
                       batch_size=args.batch_size, lr=args.lr, bf16=not args.no_bf16,
                       seed=args.seed)
     check_return(dit_configs(cfg, train, text))      # before any GPU time is spent
-    trained, norm, _ = train_together(cfg, train, text, lambda w: DiffusionConfig(window=w),
+    trained, norm = train_together(cfg, train, text, lambda w: DiffusionConfig(window=w),
                                       dev, progress=not args.no_progress)
     models = []
     for t in trained:

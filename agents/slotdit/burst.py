@@ -109,10 +109,10 @@ class Trained:
 
 
 def train_together(cfg: BurstConfig, train: Latents, text, dcfg_of, dev: torch.device,
-                   progress: bool = True) -> tuple[list[Trained], LatentNorm, TextCache]:
+                   progress: bool = True) -> tuple[list[Trained], LatentNorm]:
     """Train every size of ``cfg`` on ``train`` for the budget, a step of each in turn;
-    ``dcfg_of(window)`` gives the diffusion config. Returns the EMA models, the latent map
-    and the text cache."""
+    ``dcfg_of(window)`` gives the diffusion config. Returns the EMA models and the latent
+    map."""
     norm = LatentNorm.fit(train.slots, "scale").to(dev)
     cache = TextCache(text, train.instructions)
     tcfg = TrainConfig(batch_size=cfg.batch_size, lr=cfg.lr, ema_decay=cfg.ema_decay,
@@ -140,7 +140,7 @@ def train_together(cfg: BurstConfig, train: Latents, text, dcfg_of, dev: torch.d
             bar.n = min(round(time.monotonic() - start), bar.total)
             bar.set_postfix(steps=steps[steppers[0][0]], loss=f"{loss:.4f}")
     return ([Trained(size, s.ema.eval(), steps[size], sum(p.numel() for p in s.net.parameters()))
-             for size, s in steppers], norm, cache)
+             for size, s in steppers], norm)
 
 
 def predictor_of(trained: Trained, dcfg: DiffusionConfig, text, norm: LatentNorm,
