@@ -20,7 +20,7 @@ from agents import device as devices
 from agents.checkpoint import CheckpointError, file_sha256
 from agents.cli.common import OnDevice, prepare
 from agents.cli.compact_latents import MANIFEST
-from agents.control.plan_quality import score_plans
+from agents.control.plan_quality import quick_plan_scores
 from agents.idm.train import load_idm
 from agents.latents import Latents
 from agents.slotdit.burst import (
@@ -91,10 +91,7 @@ def _cache(folder: Path) -> tuple[Latents, Latents, dict]:
 
 
 def _scores(pred, idm, lat: Latents, args: Args) -> dict:
-    s = score_plans(pred, idm, lat, args.score_horizon, samples=1, every=args.score_horizon,
-                    seed=args.seed, episodes=min(args.score_episodes, lat.num_episodes))
-    return {k: s[k] for k in ("plan", "true_slots", "direction", "magnitude", "starts",
-                              "episodes")}
+    return quick_plan_scores(pred, idm, lat, args.score_episodes, args.score_horizon, args.seed)
 
 
 def run_burst(args: Args, dev: torch.device) -> dict:

@@ -13,12 +13,16 @@ from typing import Any
 
 from agents.checkpoint import CheckpointError, read_config
 from agents.cli.common import OnDevice, Progress, Training, given, overrides_of, prepare
+from agents.control.plan_quality import quick_plan_scores
 from agents.idm.consistency import IDMConsistency
+from agents.idm.train import load_idm
+from agents.latents import Latents
 from agents.readout.consistency import ReadoutConsistency
 from agents.slotdit.diffusion import DiffusionConfig
 from agents.slotdit.model import PRESETS, DiTConfig
 from agents.slotdit.model import preset as dit_preset
-from agents.slotdit.train import TrainConfig, train_slotdit
+from agents.slotdit.predictor import Predictor
+from agents.slotdit.train import PlanScorer, TrainConfig, train_slotdit
 
 # ``preset`` is --preset; the diffusion's window is the DiT's; steps, idm and readout are the
 # top-level --steps, --idm and --readout
@@ -54,6 +58,13 @@ class Args(Training, Progress, OnDevice):
     """a frozen object-state readout of the same slot model: its positions in the denoised
     slots are held to those in the true ones (weight: --train.readout-weight, default 0.001
     per cm^2; not in SlotDiT)"""
+    plan_idm: str | None = None
+    """an IDM checkpoint of the same latents that scores the EMA model's plans at each
+    validation, as eval-plans does (one plan per start, starts 9 frames apart): the plan
+    actions' error over the mean action's on the first --plan-episodes training and
+    validation episodes, logged as plan_train / plan_val in val.csv; not a loss term"""
+    plan_episodes: int = 32
+    """with --plan-idm: episodes of each set whose plans are scored"""
     init: str | None = None
     """fine-tune: start from this SlotDiT checkpoint's weights, architecture and diffusion
     settings (--dit.* and --diffusion.* override these)"""
@@ -114,9 +125,27 @@ def configs(args: Args) -> tuple[DiTConfig, DiffusionConfig, TrainConfig]:
     return cfg, dcfg, tcfg
 
 
+def plan_scorer(idm_folder: str, episodes: int, seed: int) -> PlanScorer:
+    """Scores of the plans of a training run's EMA predictor through the IDM in
+    ``idm_folder``, on the first ``episodes`` training and validation episodes."""
+    if episodes < 1:
+        raise SystemExit(f"--plan-episodes must be at least 1, got {episodes}")
+    try:
+        idm = load_idm(idm_folder).eval()
+    except CheckpointError as exc:
+        raise SystemExit(f"--plan-idm: {exc}") from exc
+
+    def score(pred: Predictor, train: Latents, val: Latents) -> dict[str, float]:
+        return {f"plan_{name}": quick_plan_scores(pred, idm, lat, episodes, seed=seed)["plan"]
+                for name, lat in (("train", train), ("val", val))}
+    return score
+
+
 def run(args: Args) -> int:
     device = prepare(args, "train-slotdit")
     cfg, dcfg, tcfg = configs(args)
+    scorer = (plan_scorer(args.plan_idm, args.plan_episodes, tcfg.seed)
+              if args.plan_idm else None)
     try:
         result = train_slotdit(args.latents, args.out, cfg, dcfg, tcfg, args.slot_checkpoint,
                                args.val_latents, args.val_every, args.ckpt_every,
@@ -124,7 +153,8 @@ def run(args: Args) -> int:
                                init=args.init, device=device,
                                text_features=args.text_features,
                                auxiliary=[*IDMConsistency.from_config(tcfg),
-                                          *ReadoutConsistency.from_config(tcfg)])
+                                          *ReadoutConsistency.from_config(tcfg)],
+                               plan_scores=scorer)
     except CheckpointError as exc:         # a missing, corrupt or mismatched --init
         raise SystemExit(str(exc)) from exc
     except (ValueError, FileNotFoundError) as exc:  # bad latents, text features, --out

@@ -76,6 +76,17 @@ def _check(predictor, idm, lat: Latents) -> None:
                               f"to {idm.cfg.action_dim}-D")
 
 
+def quick_plan_scores(predictor, idm, lat: Latents, episodes: int, horizon: int = 9,
+                      seed: int = 0) -> dict[str, Any]:
+    """``score_plans`` at one plan per start, starts ``horizon`` apart, on the first
+    ``episodes`` episodes of ``lat``: the cheap score a training run or a burst logs as it
+    goes (the plan's error over the mean action's and the upper bound, direction, size)."""
+    s = score_plans(predictor, idm, lat, horizon, samples=1, every=horizon, seed=seed,
+                    episodes=min(episodes, lat.num_episodes))
+    return {k: s[k] for k in ("plan", "true_slots", "direction", "magnitude", "starts",
+                              "episodes")}
+
+
 @torch.no_grad()
 def score_plans(predictor, idm, lat: Latents, horizon: int = 9, samples: int = 3,
                 every: int = 9, guidance_scale: float | None = None, seed: int = 0,

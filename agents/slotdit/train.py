@@ -50,6 +50,9 @@ from agents.slots.train import load_model
 from agents.training_loop import Schedule, run_loop
 
 HORIZONS = (9, 19, 29)
+# What a run's plan scorer adds to each validation row (train_slotdit's ``plan_scores``)
+PLAN_FIELDS = ("plan_train", "plan_val")
+PlanScorer = Callable[[Predictor, Latents, Latents], dict[str, float]]
 
 
 @dataclass(frozen=True)
@@ -386,6 +389,18 @@ class Stepper:
         return {"lr": lr, "loss": float(loss.detach()), **logs}
 
 
+def shaped_for(cfg: DiTConfig, dcfg: DiffusionConfig, lat: Latents) -> DiTConfig:
+    """``cfg`` with the latents' slot count and width (they decide the token shape); refuses
+    a diffusion window other than the DiT's."""
+    s, d = lat.slots.shape[1:]
+    if (s, d) != (cfg.num_slots, cfg.slot_dim):
+        cfg = cfg.with_(num_slots=s, slot_dim=d)
+    if dcfg.window != cfg.window:
+        raise ValueError(f"the diffusion window ({dcfg.window}) and the DiT window "
+                         f"({cfg.window}) differ")
+    return cfg
+
+
 def train_slotdit(latents: str | Path | list[str | Path], out: str | Path, cfg: DiTConfig,
                   dcfg: DiffusionConfig = DiffusionConfig(), tcfg: TrainConfig = TrainConfig(),
                   slot_checkpoint: str | Path | None = None,
@@ -394,7 +409,8 @@ def train_slotdit(latents: str | Path | list[str | Path], out: str | Path, cfg: 
                   max_minutes: float | None = None, init: str | Path | None = None,
                   device: str | torch.device = "cpu",
                   text_features: str | Path | None = None,
-                  auxiliary: Sequence[AuxiliaryLoss] = ()) -> dict[str, Any]:
+                  auxiliary: Sequence[AuxiliaryLoss] = (),
+                  plan_scores: PlanScorer | None = None) -> dict[str, Any]:
     """Train (or resume, from ``out``'s train state) a SlotDiT on cached latents. ``init``
     fine-tunes: a SlotDiT checkpoint of the same architecture (or of a depth that divides
     this run's: its blocks repeated with closed gates, ``deepen_state``) and latents whose
@@ -406,18 +422,16 @@ def train_slotdit(latents: str | Path | list[str | Path], out: str | Path, cfg: 
     (``agents.device``): where the networks run; the latents stay on the CPU and each batch
     is moved there. ``text_features`` (``encode-text``): the text encoder's outputs read from
     that file, for a machine where the encoder is not installed. ``auxiliary``: the loss terms
-    the config names (``IDMConsistency.from_config(tcfg)`` + ``ReadoutConsistency...``)."""
+    the config names (``IDMConsistency.from_config(tcfg)`` + ``ReadoutConsistency...``).
+    ``plan_scores``: called at each validation with the EMA predictor and the training and
+    validation latents; the scores it returns (e.g. the plans' action error through an IDM,
+    ``plan_train`` / ``plan_val``) join the validation row, so the curve is in ``val.csv``."""
     dev = devices.resolve(device)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     files = latent_files(latents)
     lat = read_latents(files)
-    s, d = lat.slots.shape[1:]
-    if (s, d) != (cfg.num_slots, cfg.slot_dim):
-        cfg = cfg.with_(num_slots=s, slot_dim=d)           # the latents decide the token shape
-    if dcfg.window != cfg.window:
-        raise ValueError(f"the diffusion window ({dcfg.window}) and the DiT window "
-                         f"({cfg.window}) differ")
+    cfg = shaped_for(cfg, dcfg, lat)
     text = text_encoder(tcfg, text_features)
     cfg = cfg.with_(text_dim=text.dim, text_tokens=text.max_tokens)
     init_depth, init_meta, init_fact = read_init(init, cfg, lat.spec)
@@ -452,9 +466,10 @@ def train_slotdit(latents: str | Path | list[str | Path], out: str | Path, cfg: 
 
     def do_validate(step: int) -> dict[str, Any]:
         ema.eval()
-        return validate(val_pred, val, val_eps, tcfg.seed, slot_model,
-                        out / "pictures" / f"val_{step:06d}.png",
-                        f"step {step}: true (top) vs predicted (bottom) frames", cache)
+        row = validate(val_pred, val, val_eps, tcfg.seed, slot_model,
+                       out / "pictures" / f"val_{step:06d}.png",
+                       f"step {step}: true (top) vs predicted (bottom) frames", cache)
+        return {**row, **(plan_scores(val_pred, train, val) if plan_scores else {})}
 
     def checkpoint(step: int, wall: float, last: dict[str, Any]) -> None:
         save_predictor(out, ema, dcfg, text, norm, lat.spec, **facts, steps=step,
@@ -466,7 +481,8 @@ def train_slotdit(latents: str | Path | list[str | Path], out: str | Path, cfg: 
                     Schedule(tcfg.steps, val_every, ckpt_every, log_every, max_minutes),
                     train_step, do_validate, checkpoint, start=(step, wall),
                     train_fields=["lr", "loss"] + [term.name for term in auxiliary],
-                    val_fields=["mse", "mse_matched", "mse_static", *horizons, "psnr", "ssim"],
+                    val_fields=["mse", "mse_matched", "mse_static", *horizons, "psnr", "ssim",
+                                *(PLAN_FIELDS if plan_scores else ())],
                     describe=lambda r: ", ".join(f"{k} {v:.4f}" for k, v in r.items()
                                                  if k.startswith(("mse", "psnr"))),
                     progress=progress)

@@ -7,6 +7,7 @@ generation, no encoding). Real committed files, real trained weights."""
 
 from __future__ import annotations
 
+import csv
 import json
 
 import pytest
@@ -57,9 +58,14 @@ def test_a_fresh_clone_trains_the_idm_and_the_dit_from_the_cache_alone(manifest,
                         str(tmp_path / "idm"), "--steps", "3", "--val-every", "3",
                         "--threads", "1", "--no-progress"]) == 0
     assert agents_main(["train-slotdit", "--latents", train, "--val-latents", val,
-                        "--idm", str(IDM), "--out", str(tmp_path / "dit"), "--steps", "2",
+                        "--plan-idm", str(IDM), "--plan-episodes", "2",
+                        "--out", str(tmp_path / "dit"), "--steps", "2",
                         "--val-every", "2", "--dit.hidden", "32", "--dit.depth", "1",
                         "--dit.heads", "2", "--threads", "1", "--no-progress"]) == 0
+    # the plans' error through the IDM is logged at each validation: the run's learning curve
+    rows = list(csv.DictReader((tmp_path / "dit" / "val.csv").open()))
+    assert [r["step"] for r in rows] == ["2"]
+    assert all(0 < float(rows[0][f]) < 10 for f in ("plan_train", "plan_val"))
     pred = load_predictor(tmp_path / "dit")
     assert pred.spec["compact"]["sha256"] == manifest["map_sha256"]
     assert pred.net.cfg.slot_dim == manifest["k"]
