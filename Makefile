@@ -5,7 +5,7 @@ VPY    := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 export MUJOCO_GL ?= egl
 
-.PHONY: setup demo test bench oracle-table cliport-table cliport-bench agent-bench train-bench paper-control clean
+.PHONY: setup demo test bench step-profile oracle-table cliport-table cliport-bench agent-bench train-bench paper-control clean
 
 $(STAMP): pyproject.toml
 	test -x $(VPY) || $(PY) -m venv $(VENV)
@@ -43,6 +43,10 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	$(VPY) bench/env_speed.py
+
+# Where a step's time goes (IK's QP build and solve, MuJoCo's stages, rendering, the rest).
+step-profile: $(STAMP)
+	$(VPY) bench/step_profile.py
 
 # The oracle table (docs/experiments.md): 200 seeded episodes for every family and block set.
 oracle-table: $(STAMP)
