@@ -5,7 +5,7 @@ VPY    := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 export MUJOCO_GL ?= egl
 
-.PHONY: setup demo test bench step-profile oracle-table cliport-table cliport-bench agent-bench train-bench paper-control clean
+.PHONY: setup demo test bench step-profile sidebyside oracle-table cliport-table cliport-bench agent-bench train-bench paper-control clean
 
 $(STAMP): pyproject.toml
 	test -x $(VPY) || $(PY) -m venv $(VENV)
@@ -43,6 +43,12 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	$(VPY) bench/env_speed.py
+
+# Speed against the PyBullet originals, one interleaved run (bench/sidebyside.sh).
+ORIGINALS ?= ../shared/originals
+SBS_OUT ?= runs/sidebyside
+sidebyside: $(STAMP)
+	bash bench/sidebyside.sh $(ORIGINALS) $(SBS_OUT)
 
 # Where a step's time goes (IK's QP build and solve, MuJoCo's stages, rendering, the rest).
 step-profile: $(STAMP)
