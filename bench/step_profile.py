@@ -7,8 +7,8 @@ QP solve, the rest: limits check, integration, kinematics), physics, rendering a
 
 The split comes from timers wrapped around the few calls that own the time (``IKSolver.solve``,
 mink's ``build_ik``, ``qpsolvers.solve_problem``, ``ArmBinding.drive``, ``Renderer.rgb``), so
-it costs a few microseconds a call, not a profiler's per-function overhead; the totals are
-checked against an untimed run of the same steps. Absolute times vary with the machine and its
+it costs a few microseconds a call, not a profiler's per-function overhead; an untimed run of
+the same steps is reported beside it. Absolute times vary with the machine and its
 load: read the shares, and take speed ratios against the originals from one run of
 ``../shared/originals/sidebyside.sh`` (``make sidebyside``).
 """
@@ -91,17 +91,18 @@ def language_table(blocks: str, image, framing: str, steps: int) -> dict:
     env = make_env(blocks, "b2b", image_size=image, framing=framing)
     actions = np.random.default_rng(0).uniform(-0.1, 0.1, (steps, 2))
 
-    def run() -> float:
+    def run() -> tuple[float, dict, dict]:
         env.reset(seed=0)
+        before = stage_timers(env.data)
         t = time.perf_counter()
         for a in actions:
             env.step(a)
-        return time.perf_counter() - t
+        return time.perf_counter() - t, before, stage_timers(env.data)
 
-    plain = run()
+    plain = run()[0]
     with timers() as (spent, calls):
-        total = run()
-    stages = physics_stages(env, actions)
+        total, before, after = run()
+    stages = stage_split(before, after, env, steps)
     env.close()
     return {**split(spent, calls, total, steps), "untimed_ms_per_call": 1e3 * plain / steps,
             "physics_stages_us_per_substep": stages}
@@ -112,31 +113,27 @@ STAGES = ("POS_KINEMATICS", "POS_INERTIA", "POS_COLLISION", "POS_MAKE", "POS_PRO
           "VELOCITY", "ACTUATION", "CONSTRAINT", "ADVANCE")
 
 
-def physics_stages(env, actions: np.ndarray) -> dict[str, float]:
-    """Microseconds a physics substep spends in each of mj_step's stages over an episode of
-    ``actions`` from ``reset(seed=0)``
-    (MuJoCo's timers; ``STEP`` is the whole substep, ``other`` what the stages leave), with
-    the scene's size (degrees of freedom, contacts and constraint rows at the end)."""
+def stage_timers(data) -> dict[str, tuple[float, int]]:
+    """MuJoCo's timers of the whole step and its stages: (seconds, calls) each, so far."""
     import mujoco
 
-    timer = env.data.timer
+    out = {}
+    for name in ("STEP", *STAGES):
+        timer = data.timer[int(getattr(mujoco.mjtTimer, f"mjTIMER_{name}"))]
+        out[name] = (timer.duration, timer.number)
+    return out
 
-    def read() -> dict[str, tuple[float, int]]:
-        return {name: (timer[int(getattr(mujoco.mjtTimer, f"mjTIMER_{name}"))].duration,
-                       timer[int(getattr(mujoco.mjtTimer, f"mjTIMER_{name}"))].number)
-                for name in ("STEP", *STAGES)}
 
-    env.reset(seed=0)
-    before = read()
-    for a in actions:
-        env.step(a)
-    after = read()
+def stage_split(before: dict, after: dict, env, steps: int) -> dict[str, float]:
+    """Microseconds a physics substep spent in each of mj_step's stages between two readings
+    of ``stage_timers`` (``STEP`` the whole substep, ``other`` what the stages leave), with the
+    scene's size (degrees of freedom, contacts and constraint rows at the end)."""
     n = after["STEP"][1] - before["STEP"][1]
     if n == 0:
         raise RuntimeError("MuJoCo's timers did not count any mj_step")
     us = {k: 1e6 * (after[k][0] - before[k][0]) / n for k in after}
     us["other"] = us["STEP"] - sum(us[k] for k in STAGES)
-    return {**us, "substeps_per_step": n / len(actions), "nv": int(env.model.nv),
+    return {**us, "substeps_per_step": n / steps, "nv": int(env.model.nv),
             "ncon": int(env.data.ncon), "nefc": int(env.data.nefc)}
 
 
